@@ -7,7 +7,8 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol, TypeVar, runtime_checkable
 
-from wheelarm.clock import Clock, RealClock, wait_for
+from wheelarm.clock import Clock, wait_for
+from wheelarm.command_clock import command_clock
 from wheelarm.config import Config
 from wheelarm.drivers import (
     GROUPS,
@@ -179,14 +180,15 @@ async def run_doctor(
     """Start each configured device in turn, probe it and report one row per finding.
 
     ``shared`` becomes the drivers' DriverContext.shared (benches and tests hand mock pin
-    factories or a simulated world in through it).
+    factories or a simulated world in through it). Without ``clock``: real time, or with
+    ``sim.clock: lockstep`` a lockstep clock driven here (see ``command_clock``).
     """
-    clock = clock or RealClock()
-    context = DriverContext(clock, config, {} if shared is None else shared)
-    probe = _Probe(clock, timeout_s)
-    results: list[CheckResult] = []
-    for kind in kinds:
-        results.extend(await _check_one(kind, config, context, probe))
+    async with command_clock(config, clock) as run_clock:
+        context = DriverContext(run_clock, config, {} if shared is None else shared)
+        probe = _Probe(run_clock, timeout_s)
+        results: list[CheckResult] = []
+        for kind in kinds:
+            results.extend(await _check_one(kind, config, context, probe))
     return results
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -12,7 +11,8 @@ import cv2
 import numpy as np
 
 from wheelarm.calibration import update_config_file
-from wheelarm.clock import Clock, LockstepClock, RealClock, wait_for
+from wheelarm.clock import Clock, wait_for
+from wheelarm.command_clock import command_clock
 from wheelarm.config import CameraModelConfig, Config
 from wheelarm.drivers import ArmDriver, CameraDriver, DriverContext, create_driver
 from wheelarm.geometry import invert
@@ -217,19 +217,10 @@ async def calibrate_finger_command(
     Without ``clock``: real time, or with ``sim.clock: lockstep`` a lockstep clock driven here
     as fast as the CPU allows (the simulator's tests and benches).
     """
-    if clock is None and config.sim.clock == "lockstep":
-        own = LockstepClock()
-        driver = asyncio.create_task(own.run_forever())
-        try:
-            return await calibrate_finger_command(
-                config, config_path, clock=own, shared=shared, out=out
-            )
-        finally:
-            driver.cancel()
-            await asyncio.gather(driver, return_exceptions=True)
     out("The wrist turns a few degrees each way: keep the space in front of the arm clear.")
     try:
-        calib = await calibrate_configured(config, clock or RealClock(), shared)
+        async with command_clock(config, clock) as run_clock:
+            calib = await calibrate_configured(config, run_clock, shared)
     except (FingerNotFoundError, TimeoutError) as exc:
         out(f"finger calibration stopped: {exc}")
         return 1

@@ -123,3 +123,34 @@ def test_systemd_unit_runs_the_pi_config_at_boot() -> None:
     unit.read(ROOT / "deploy" / "wheelarm.service")
     assert unit["Service"]["ExecStart"].endswith("wheelarm run --config /etc/wheelarm/config.yaml")
     assert unit["Install"]["WantedBy"] == "multi-user.target"
+
+
+async def test_with_a_lockstep_sim_the_doctor_drives_its_own_lockstep_clock(
+    config: Config,
+) -> None:
+    from wheelarm_sim.world import SHARED_KEY
+
+    from wheelarm.clock import LockstepClock
+
+    config.sim.clock = "lockstep"
+    shared: dict[str, Any] = {}
+    results = await run_doctor(config, shared=shared)
+    assert {r.status for r in results} == {"pass"}, format_table(results)
+    clock = shared[SHARED_KEY].clock
+    assert isinstance(clock, LockstepClock)
+    # Five camera frames at 30 frames/s and five sonar pings at 16 Hz went by in simulated time.
+    assert clock.now() >= 4 / 30 + 4 / 16
+
+
+def test_doctor_command_on_the_lockstep_simulator(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from wheelarm.cli import main
+
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # main() sets it; keep it to this test
+    code = main(["doctor", "--config", str(ROOT / "config.yaml"), "--set", "sim.clock=lockstep"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    rows = {line.split()[0]: line.split()[2] for line in out.splitlines()[2:6]}
+    assert rows == {"camera": "PASS", "range": "PASS", "contact": "PASS", "arm": "PASS"}
+    assert out.rstrip().endswith("all devices pass")
