@@ -100,6 +100,37 @@ async def test_message_rate_limit(harness: Harness) -> None:
     await ws.close()
 
 
+async def replies(ws: ClientWebSocketResponse, count: int) -> list[dict[str, Any]]:
+    """The next ``count`` answers to commands (pushed status and frames skipped)."""
+    out: list[dict[str, Any]] = []
+    while len(out) < count:
+        msg = await asyncio.wait_for(ws.receive(), 10)
+        if msg.type == WSMsgType.TEXT:
+            body = json.loads(msg.data)
+            if body["type"] in ("pong", "error", "ack"):
+                out.append(body)
+        elif msg.type in (WSMsgType.CLOSE, WSMsgType.CLOSED, WSMsgType.ERROR):
+            raise AssertionError("socket closed while waiting for replies")
+    return out
+
+
+async def test_stop_gets_through_the_rate_limit(harness: Harness) -> None:
+    ws = await connect(harness)
+    await next_json(ws, "hello")
+    limit = int(harness.app.config.web.max_messages_per_s)
+    for i in range(limit + 5):
+        await ws.send_json({"type": "ping", "i": i})
+    await ws.send_json({"type": "stop"})
+    await ws.send_json({"type": "ping", "i": -1})
+    answers = await replies(ws, limit + 7)
+    assert [a["type"] for a in answers[limit : limit + 5]] == ["error"] * 5  # over the limit
+    assert answers[limit + 5] == {"type": "ack", "command": "stop"}
+    assert harness.app.state == "stopped"
+    # Everything else stays limited.
+    assert "too many messages" in answers[limit + 6]["message"]
+    await ws.close()
+
+
 async def test_foreign_origin_is_refused(harness: Harness) -> None:
     resp = await harness.client.get(
         f"/ws?token={TOKEN}",

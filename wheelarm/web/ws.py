@@ -142,12 +142,19 @@ class WebSocketHandler:
         return True
 
     async def _on_text(self, client: Client, text: str) -> None:
-        if not self._rate_ok(client):
+        # The size limit is the socket's (max_msg_size); every message counts against the rate.
+        rate_ok = self._rate_ok(client)
+        try:
+            message: Any = json.loads(text)
+            parsed = True
+        except json.JSONDecodeError:
+            message, parsed = None, False
+        is_stop = isinstance(message, dict) and message.get("type") == "stop"
+        # STOP is never refused for speed: a client hammering the arm must still be able to stop it.
+        if not rate_ok and not is_stop:
             await self._error(client, "too many messages: slow down")
             return
-        try:
-            message = json.loads(text)
-        except json.JSONDecodeError:
+        if not parsed:
             await self._error(client, "message is not valid JSON")
             return
         if not isinstance(message, dict) or not isinstance(message.get("type"), str):
