@@ -71,9 +71,9 @@ export function details(status) {
   if (quality) out.push(`Map ${MAP_WORDS[quality] ?? quality}`);
   const scale = status.scale;
   if (scale) {
+    // The server calls the scale converged after vision.scale_min_samples sonar readings.
     const n = scale.samples ?? 0;
-    const sure = typeof scale.confidence === "number" ? scale.confidence >= 0.8 : scale.value != null;
-    out.push(sure ? `Scale sure (${n} readings)` : `Scale measuring (${n} readings)`);
+    out.push(scale.converged === true ? `Scale sure (${n} readings)` : `Scale measuring (${n} readings)`);
   }
   const contact = status.contact;
   if (contact) {

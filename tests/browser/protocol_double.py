@@ -35,6 +35,8 @@ class DoubleState:
     last_task: dict[str, Any] | None = None
     range_status: str = "ok"
     camera_m: list[float] | None = None
+    scale_samples: int = 9
+    scale_converged: bool = True
     buttons_px: list[tuple[float, float]] = field(
         default_factory=lambda: [(160.0, 120.0), (320.0, 240.0), (480.0, 360.0)]
     )
@@ -144,7 +146,12 @@ class ProtocolDouble:
             "joints_rad": [0.0, 1.755, -2.41, 0.655, 0.0],
             "target": {"pixel": None, "camera_m": s.camera_m, "tracking": s.camera_m is not None},
             "map": {"quality": "good", "keyframes": 3, "points": 200},
-            "scale": {"value": 0.25, "samples": 9},
+            # As the real server: a value appears before the estimate has converged.
+            "scale": {
+                "value": 0.25,
+                "samples": s.scale_samples,
+                "converged": s.scale_converged,
+            },
             "range_m": 0.65,
             "range_status": s.range_status,
             "contact": {"force": 0.0, "force_n": 0.0, "contact": False},

@@ -449,6 +449,22 @@ def test_status_line_says_what_happens_in_plain_words(phone: Phone, double: Prot
     assert "fault" in (phone.attr("status", "class") or "")
 
 
+def test_scale_is_measuring_until_the_server_says_converged(
+    phone: Phone, double: ProtocolDouble
+) -> None:
+    double.s.scale_samples, double.s.scale_converged = 3, False  # a value, not yet trusted
+    phone.page.wait_for_function(
+        "document.querySelector('[data-testid=status]').innerText"
+        ".includes('Scale measuring (3 readings)')"
+    )
+    assert "Scale sure" not in phone.page.inner_text("[data-testid=status]")
+    double.s.scale_samples, double.s.scale_converged = 8, True
+    phone.page.wait_for_function(
+        "document.querySelector('[data-testid=status]').innerText"
+        ".includes('Scale sure (8 readings)')"
+    )
+
+
 def _center(phone: Phone, testid: str) -> tuple[float, float]:
     box = phone.page.locator(f"[data-testid={testid}]").bounding_box()
     assert box is not None

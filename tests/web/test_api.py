@@ -34,6 +34,8 @@ async def test_status_has_the_contract_fields(harness: Harness) -> None:
     assert set(status["target"]) >= {"pixel", "camera_m", "tracking"}
     assert set(status["map"]) >= {"quality", "keyframes", "points"}
     assert set(status["scale"]) >= {"value", "samples"}
+    # The GUI says "Scale sure" only on this flag (vision.scale_min_samples readings).
+    assert status["scale"]["converged"] is False
     assert set(status["contact"]) >= {"force", "contact"}
     assert status["frame_seq"] is not None
     assert 0.1 < status["range_m"] < 1.0  # the sim panel stands tens of cm ahead
