@@ -18,7 +18,9 @@ from wheelarm.web.messages import FaultRequest, JogRequest, PowerRequest, Target
 from wheelarm.web.stream import FrameEncoder, mjpeg_handler, snapshot_handler
 from wheelarm.web.ws import WebSocketHandler
 
-STATIC_DIR = Path(__file__).resolve().parent.parent.parent / "static"
+# In a checkout wheelarm/web/static links to the repository's static/; a wheel carries a copy.
+PACKAGED_STATIC_DIR = Path(__file__).resolve().parent / "static"
+SOURCE_STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 
 APP_KEY = web.AppKey("wheelarm_app", App)
 ENCODER_KEY = web.AppKey("encoder", FrameEncoder)
@@ -26,8 +28,11 @@ WS_KEY = web.AppKey("ws", WebSocketHandler)
 
 
 def static_dir() -> Path:
-    """static/ of the source tree (editable install) or next to the package."""
-    return STATIC_DIR
+    """The GUI's files: the package's static/ (installed or linked), else the checkout's."""
+    for candidate in (PACKAGED_STATIC_DIR, SOURCE_STATIC_DIR):
+        if (candidate / "index.html").is_file():
+            return candidate.resolve()
+    return PACKAGED_STATIC_DIR
 
 
 def error(message: str, status: int) -> web.Response:
