@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable, Iterator
 
@@ -351,6 +352,66 @@ def test_no_jog_after_release(phone: Phone) -> None:
     count = len(phone.sent_of("jog"))
     phone.wait_frames(4)  # a few frames later the stream of commands has stopped
     assert len(phone.sent_of("jog")) == count
+
+
+# Records every JSON message the page sends with the page's own clock (faked by page.clock).
+SEND_LOG_SCRIPT = """
+(() => {
+  const send = WebSocket.prototype.send;
+  window.sentLog = [];
+  WebSocket.prototype.send = function (data) {
+    if (typeof data === "string") {
+      window.sentLog.push({ t: performance.now(), msg: JSON.parse(data) });
+    }
+    return send.call(this, data);
+  };
+})();
+"""
+
+
+def test_a_held_stick_streams_at_least_10_hz_of_page_time(
+    new_phone: Callable[..., Phone], double: ProtocolDouble
+) -> None:
+    p = new_phone()
+    p.page.add_init_script(SEND_LOG_SCRIPT)
+    p.page.clock.install()
+    p.page.goto(f"{double.url}/?token={TOKEN}")
+    p.wait_frames(2)
+    # Page time stands still from here on except when the test moves it.
+    p.page.clock.pause_at(p.page.evaluate("Date.now()") / 1000 + 0.1)  # seconds
+    cx, cy, r = p.stick("joystick-translate")
+    p.touch("touchStart", [(cx + 0.9 * r, cy)])  # held off centre from the first instant
+    # (wait_for_function polls on animation frames, which the paused clock holds too)
+    assert p.page.evaluate("document.querySelectorAll('.stick.active').length") == 1
+    held_from = p.page.evaluate("performance.now()")
+    p.page.clock.run_for(1000)
+    jogs = p.page.evaluate("window.sentLog.filter(m => m.msg.type === 'jog')")
+    held = [j for j in jogs if held_from <= j["t"] <= held_from + 1000]
+    assert all(j["msg"]["linear"][0] > 0 for j in held), [(j["t"], j["msg"]) for j in held]
+    assert len(held) >= 10, f"{len(held)} jog commands in 1 s of holding the stick"
+    times = [j["t"] for j in held]
+    gaps = [b - a for a, b in itertools.pairwise(times)]
+    assert max(gaps) <= 100, f"a {max(gaps):.0f} ms gap between jog commands"
+    assert times[-1] >= held_from + 900  # still streaming at the end of the second
+    p.touch("touchEnd", [])
+    assert p.page.evaluate("document.querySelectorAll('.stick.active').length") == 0
+    p.page.clock.run_for(1000)
+    after = p.page.evaluate("window.sentLog.filter(m => m.msg.type === 'jog')")[len(jogs) :]
+    assert len(after) == 1 and is_zero(after[0]["msg"]), after  # one zero, then silence
+
+
+def test_socket_drop_while_a_stick_is_held_sends_the_zero_jog_over_http(
+    phone: Phone, double: ProtocolDouble
+) -> None:
+    phone.drag_stick("joystick-translate", 0.9, 0.0)
+    phone.wait_jog(lambda j: j["linear"][0] > 0, "a move right")
+    assert not any(cmd == "jog" for cmd, _ in double.s.http)  # the socket carries the stream
+    double.call(double.drop_all)
+    phone.page.wait_for_function("document.querySelectorAll('.stick.active').length === 0")
+    phone.wait_until(lambda: any(cmd == "jog" for cmd, _ in double.s.http), "HTTP zero jog")
+    jog_http = [body for cmd, body in double.s.http if cmd == "jog"]
+    assert jog_http == [{"linear": [0, 0, 0], "angular": [0, 0, 0]}]
+    phone.touch("touchEnd", [])
 
 
 # connection, control, power --------------------------------------------------------------------
