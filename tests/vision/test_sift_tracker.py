@@ -97,9 +97,14 @@ def test_follows_a_planar_target_under_homography_motion(scene) -> None:
     # The ROI corners are a plane patch: their texture coordinates follow the true homography.
     roi_tex = project(np.linalg.inv(h0), template.roi_corners_px)
     errors = []
+    # Template keypoints are in the coordinates of the frame each template was taken from.
+    template_views = {template.version: h0}
     for k in range(1, 31):
         hk = view(3.0 * k, -2.0 * k, 0.6 * (1 + 0.012 * k), 0.006 * k, 1e-5 * k, -7e-6 * k)
+        current = tracker.template
+        assert current is not None
         result = tracker.track(render(texture, hk, rng))
+        assert result.template_version == current.version
         assert result.tracked, f"lost at frame {k}: {result.quality}"
         assert result.pixel is not None and result.corners_px is not None
         truth = project(hk, [(bx, by)])[0]
@@ -110,10 +115,14 @@ def test_follows_a_planar_target_under_homography_motion(scene) -> None:
         assert (x1 - x0) * (y1 - y0) < 0.5 * 640 * 480  # a window, not the frame
         assert result.quality.inliers >= vision.min_inliers
         assert len(result.matched_px) == result.quality.inliers
-        np.testing.assert_array_equal(template.points_px[result.template_idx], result.template_px)
+        np.testing.assert_array_equal(current.points_px[result.template_idx], result.template_px)
         # Inlier keypoints map from the template to the frame consistently with the truth.
-        mapped = project(hk @ np.linalg.inv(h0), result.template_px)
+        h_template = template_views[result.template_version]
+        mapped = project(hk @ np.linalg.inv(h_template), result.template_px)
         assert np.median(np.linalg.norm(mapped - result.matched_px, axis=1)) < 1.5
+        refreshed = tracker.template
+        assert refreshed is not None
+        template_views.setdefault(refreshed.version, hk)
     assert max(errors) < 2.5
     assert float(np.mean(errors)) < 1.0
 
@@ -272,3 +281,49 @@ def test_a_failed_guided_refit_keeps_the_first_fit(scene, monkeypatch) -> None:
         truth = project(hk, [(bx, by)])[0]
         assert np.linalg.norm(np.subtract(result.pixel, truth)) < 3.0
     assert refits, "the guided re-fit path was not exercised"
+
+
+def test_a_refresh_takes_the_frame_own_keypoints_and_redetection_still_works(
+    scene, monkeypatch
+) -> None:
+    """Approaching with the arm's motion known, the template is refreshed from the keypoints
+    the frame's search already found (one SIFT pass per frame, no spike), and a later
+    full-frame re-detection works from the refreshed template."""
+    import wheelarm.vision.sift_tracker as sift_tracker
+
+    texture, buttons = scene
+    rng = np.random.default_rng(6)
+    tracker = SiftTracker(VisionConfig())
+    bx, by, _ = buttons[1]
+    h0 = view(0, 0, 0.45, 0.0)
+    tracker.select(render(texture, h0, rng), tuple(project(h0, [(bx, by)])[0]))
+    passes: list[int] = []
+    real_detect = sift_tracker._detect
+
+    def counted(*args: object, **kwargs: object) -> object:
+        passes[-1] += 1
+        return real_detect(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(sift_tracker, "_detect", counted)
+    refresh_passes = []
+    for k in range(1, 26):
+        hk = view(0, 0, 0.45 * (1.05**k), 0.0)  # 3.4× larger at the end
+        passes.append(0)
+        version = tracker.template.version if tracker.template else -1
+        result = tracker.track(render(texture, hk, rng), motion_hint_px=(0.0, 0.0))
+        assert result.tracked, f"lost at frame {k}"
+        truth = project(hk, [(bx, by)])[0]
+        assert np.linalg.norm(np.subtract(result.pixel, truth)) < 2.5
+        if tracker.template is not None and tracker.template.version != version:
+            refresh_passes.append(passes[-1])
+    assert len(refresh_passes) >= 3, "the template was not refreshed while approaching"
+    # A refresh needs a pass of its own only when the new template must grow beyond the window.
+    assert refresh_passes.count(1) > len(refresh_passes) / 2, f"SIFT passes: {passes}"
+    assert max(passes) <= 2, f"SIFT passes per frame: {passes}"
+
+    far = view(-60, 40, 0.45 * 1.05**25, 0.05)
+    far_img = render(texture, far, rng)
+    assert not tracker.track(np.full((480, 640, 3), 20, np.uint8)).tracked
+    found = tracker.redetect(far_img)
+    assert found.tracked and found.pixel is not None
+    assert np.linalg.norm(np.subtract(found.pixel, project(far, [(bx, by)])[0])) < 3.0

@@ -38,7 +38,7 @@ _MIN_RESIDUAL_SIGMA_PX = 0.3
 # Leave-one-out residuals below this are never trimmed (perspective within the ROI) (px).
 _LOO_MIN_PX = 1.5
 # The template is taken anew when the ROI's area has grown or shrunk by this factor.
-_REFRESH_AREA_RATIO = 2.0
+_REFRESH_AREA_RATIO = 1.5
 _REFRESH_INLIER_FRACTION = 0.4
 # AIC penalty per parameter beyond a similarity when the touched point lies outside the
 # inliers (extrapolating a shear or a perspective term fitted to noise is how it goes wrong).
@@ -46,6 +46,11 @@ _EXTRAPOLATION_PENALTY = 5.0
 # With the arm's motion predicting where each template keypoint will be, descriptors are only
 # computed for window keypoints this near one (px): the others cannot be its match.
 _PREDICTED_RADIUS_PX = 8.0
+# A frame whose ROI is within this factor of the refresh size keeps all its descriptors; its
+# keypoints become the new template when their resolution is within the tolerance of the
+# template's (relative).
+_REFRESH_NEAR = 1.05
+_REUSE_SCALE_TOLERANCE = 0.1
 # A homography that shrinks or grows the ROI area by more than this is a false lock.
 _MAX_AREA_RATIO = 25.0
 
@@ -106,18 +111,30 @@ class Template:
     scale: float = 1.0  # resolution the keypoints were detected at (frame pixels → SIFT pixels)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class _Model:
-    """A template with its own matcher per search path, swapped as one.
+    """A template with its matcher, and the same region at the re-detection's resolution
+    (the whole frame is searched resampled, and keypoints match best at the scale they were
+    taken at), swapped as one.
 
-    ``redetect_template`` is the same region at the re-detection's resolution (the whole
-    frame is searched resampled, and keypoints match best at the scale they were taken at).
+    The coarse copy is only built when a re-detection needs it (off the per-frame path), from
+    ``source``, the grey frame the template was taken from.
     """
 
     template: Template
     track_matcher: cv2.FlannBasedMatcher
-    redetect_template: Template
-    redetect_matcher: cv2.FlannBasedMatcher
+    source: np.ndarray
+    coarse: tuple[Template, cv2.FlannBasedMatcher] | None = None
+
+
+@dataclass(frozen=True)
+class _Detections:
+    """Every SIFT keypoint (frame pixels) and descriptor of one searched box, at ``scale``."""
+
+    points_px: np.ndarray
+    descriptors: np.ndarray
+    box: tuple[int, int, int, int]
+    scale: float
 
 
 @dataclass
@@ -180,6 +197,37 @@ def _detect(
     pts = np.array([kp.pt for kp in keypoints], dtype=float).reshape(-1, 2)
     # cv2.resize maps pixel centres: (x + 0.5)·s − 0.5, inverted here.
     return keypoints, descriptors, (pts + 0.5) / scale_xy - 0.5
+
+
+def _predicted_box(
+    predicted_px: np.ndarray, window: tuple[int, int, int, int]
+) -> tuple[int, int, int, int]:
+    """The part of ``window`` within the match radius plus SIFT's descriptor margin of the
+    predicted keypoints' bounding box."""
+    pad = _PREDICTED_RADIUS_PX + _CROP_MARGIN_PX
+    lo = predicted_px.min(axis=0) - pad
+    hi = predicted_px.max(axis=0) + pad
+    wx0, wy0, wx1, wy1 = window
+    return (
+        max(wx0, math.floor(lo[0])),
+        max(wy0, math.floor(lo[1])),
+        min(wx1, math.ceil(hi[0])),
+        min(wy1, math.ceil(hi[1])),
+    )
+
+
+def _holds(
+    box: tuple[int, int, int, int],
+    center: tuple[float, float],
+    half: float,
+    image_size: tuple[int, int],
+) -> bool:
+    """Whether ``box`` contains the square of half-side ``half`` around ``center`` (the part
+    of it inside the image)."""
+    x, y = center
+    sx0, sy0, sx1, sy1 = _clip_rect(x - half, y - half, x + half, y + half, *image_size)
+    x0, y0, x1, y1 = box
+    return x0 <= sx0 and y0 <= sy0 and sx1 <= x1 and sy1 <= y1
 
 
 def _clip_rect(
@@ -378,16 +426,33 @@ class SiftTracker:
         roi_corners: np.ndarray,
         roi_side: float,
         version: int,
+        found: _Detections | None = None,
     ) -> _Model | None:
-        """A template around ``pixel``, grown until it holds enough keypoints (or None)."""
+        """A template around ``pixel``, grown until it holds enough keypoints (or None).
+
+        ``found``: this frame's keypoints of a searched box, taken instead of a new SIFT pass
+        for the squares the box holds whole, when they were detected at about the template's
+        resolution.
+        """
         height, width = gray.shape
         points = np.empty((0, 2))
         descriptors = np.empty((0, 128), dtype=np.float32)
         side = roi_side
         scale = self._sift_scale(self._window_side(_corner_extent(roi_corners)))
+        if found is not None and abs(found.scale / scale - 1.0) <= _REUSE_SCALE_TOLERANCE:
+            scale = found.scale
+        else:
+            found = None
         for growth in _TEMPLATE_GROWTH:
             side = roi_side * growth
-            points, descriptors = self._detect_in_square(gray, pixel, side, scale)
+            half = side / 2.0 + _CROP_MARGIN_PX
+            if found is not None and not _holds(found.box, pixel, half, (width, height)):
+                found = None  # beyond what the search saw: a square of its own from here on
+            if found is not None:
+                inside = np.all(np.abs(found.points_px - pixel) <= side / 2.0, axis=1)
+                points, descriptors = found.points_px[inside], found.descriptors[inside]
+            else:
+                points, descriptors = self._detect_in_square(gray, pixel, side, scale)
             if len(points) >= _TEMPLATE_MIN_FEATURES:
                 break
         if len(points) < max(4, self._vision.min_inliers):
@@ -402,18 +467,30 @@ class SiftTracker:
             version=version,
             scale=scale,
         )
-        coarse = template
-        redetect_scale = self._redetect_scale(template)
-        if redetect_scale < template.scale:
-            pts, desc = self._detect_in_square(gray, pixel, side, redetect_scale)
-            if len(pts) >= max(4, self._vision.min_inliers):
-                coarse = replace(template, points_px=pts, descriptors=desc, scale=redetect_scale)
-        return _Model(
-            template,
-            self._make_matcher(descriptors),
-            coarse,
-            self._make_matcher(coarse.descriptors),
-        )
+        # A copy: the caller's frame buffer may be reused before a re-detection needs it.
+        return _Model(template, self._make_matcher(descriptors), gray.copy())
+
+    def _coarse(self, model: _Model) -> tuple[Template, cv2.FlannBasedMatcher]:
+        """The re-detection's template and matcher, built on first use (redetect lock held)."""
+        if model.coarse is None:
+            template = model.template
+            coarse = template
+            redetect_scale = self._redetect_scale(template)
+            if redetect_scale < template.scale:
+                pts, desc = self._detect_in_square(
+                    model.source,
+                    template.pixel,
+                    template.side_px,
+                    redetect_scale,
+                    self._redetect_sift,
+                )
+                if len(pts) >= max(4, self._vision.min_inliers):
+                    coarse = replace(
+                        template, points_px=pts, descriptors=desc, scale=redetect_scale
+                    )
+            # Its own matcher even for the same keypoints: paths never share FLANN objects.
+            model.coarse = (coarse, self._make_matcher(coarse.descriptors))
+        return model.coarse
 
     @staticmethod
     def _start(template: Template) -> TrackResult:
@@ -447,7 +524,12 @@ class SiftTracker:
         return min(max(base, _WINDOW_FOOTPRINT_MARGIN * extent_px), _WINDOW_MAX_FACTOR * base)
 
     def _detect_in_square(
-        self, gray: np.ndarray, center: tuple[float, float], side: float, scale: float
+        self,
+        gray: np.ndarray,
+        center: tuple[float, float],
+        side: float,
+        scale: float,
+        sift: _Sift | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         height, width = gray.shape
         h = side / 2.0
@@ -459,7 +541,8 @@ class SiftTracker:
             width,
             height,
         )
-        keypoints, descriptors, pts = _detect(self._track_sift, gray[y0:y1, x0:x1], scale)
+        detector = self._track_sift if sift is None else sift
+        keypoints, descriptors, pts = _detect(detector, gray[y0:y1, x0:x1], scale)
         if descriptors is None or not keypoints:
             return np.empty((0, 2)), np.empty((0, 128), dtype=np.float32)
         pts += np.array([x0, y0])
@@ -516,13 +599,18 @@ class SiftTracker:
         if window is None or model is None:
             return TrackResult(quality=TrackQuality(tracked=False))
         predicted = self._predicted_keypoints(model, motion_hint_px)
+        # A frame that will likely refresh the template keeps every descriptor of its box:
+        # the new template comes from them instead of another SIFT pass.
+        keep_all = predicted is not None and self._refresh_due(model, motion_hint_px)
         with self._track_lock:
-            result = self._match(gray, window, self._track_sift, model, False, predicted)
+            result, found = self._match(
+                gray, window, self._track_sift, model, False, predicted, keep_all
+            )
             if predicted is not None and not result.tracked:
                 # The prediction can be off (a jolt, a bad motion hint): the whole window
                 # before calling the target lost.
-                result = self._match(gray, window, self._track_sift, model, False)
-            refreshed = self._refresh(gray, model, result) if result.tracked else None
+                result, found = self._match(gray, window, self._track_sift, model, False)
+            refreshed = self._refresh(gray, model, result, found) if result.tracked else None
         self._store(epoch, result, only_if_lost=False, model=model)
         if refreshed is not None:
             with self._state_lock:
@@ -532,7 +620,23 @@ class SiftTracker:
                     self._state.reference_inliers = 0
         return result
 
-    def _refresh(self, gray: np.ndarray, model: _Model, result: TrackResult) -> _Model | None:
+    def _refresh_due(self, model: _Model, motion_hint_px: tuple[float, float] | None) -> bool:
+        """Whether the predicted ROI is near the size change that refreshes the template."""
+        with self._state_lock:
+            good = self._state.last_good
+        if good is None or good.corners_px is None or motion_hint_px is None:
+            return False
+        ratio = _area(good.corners_px) / max(_area(model.template.roi_corners_px), 1e-9)
+        near = _REFRESH_AREA_RATIO / _REFRESH_NEAR
+        return not 1.0 / near < ratio < near
+
+    def _refresh(
+        self,
+        gray: np.ndarray,
+        model: _Model,
+        result: TrackResult,
+        found: _Detections | None = None,
+    ) -> _Model | None:
         """A new template from this frame when the target's look has drifted from it.
 
         SIFT is scale-invariant only so far: approaching the panel the button grows 2–3× and
@@ -553,7 +657,7 @@ class SiftTracker:
             return None  # no need, or not confident enough to take a new template
         extent = result.corners_px.max(axis=0) - result.corners_px.min(axis=0)
         side = float(max(extent.max(), self._vision.roi_size_px))
-        return self._build(gray, result.pixel, result.corners_px, side, template.version + 1)
+        return self._build(gray, result.pixel, result.corners_px, side, template.version + 1, found)
 
     def redetect(self, image: np.ndarray) -> TrackResult:
         """Search the whole frame (slow); on success the next ``track`` continues from here.
@@ -569,7 +673,7 @@ class SiftTracker:
         if model is None:
             return TrackResult(quality=TrackQuality(tracked=False), full_frame=True)
         with self._redetect_lock:
-            result = self._match(gray, (0, 0, width, height), self._redetect_sift, model, True)
+            result, _ = self._match(gray, (0, 0, width, height), self._redetect_sift, model, True)
         if result.tracked:
             self._store(epoch, result, only_if_lost=True, model=model)
         return result
@@ -638,9 +742,13 @@ class SiftTracker:
         model: _Model,
         full_frame: bool,
         predicted_px: np.ndarray | None = None,
-    ) -> TrackResult:
-        template = model.redetect_template if full_frame else model.template
-        matcher = model.redetect_matcher if full_frame else model.track_matcher
+        keep_all: bool = False,
+    ) -> tuple[TrackResult, _Detections | None]:
+        """The target in ``window``, and (with ``keep_all``) every keypoint SIFT found there."""
+        if full_frame:
+            template, matcher = self._coarse(model)
+        else:
+            template, matcher = model.template, model.track_matcher
         lost = TrackResult(
             quality=TrackQuality(tracked=False),
             window=window,
@@ -649,18 +757,43 @@ class SiftTracker:
         )
         x0, y0, x1, y1 = window
         if x1 - x0 < 16 or y1 - y0 < 16:
-            return lost
-        crop = gray[y0:y1, x0:x1]
+            return lost, None
         # SIFT's cost grows with the area (and OpenCV's SIFT doubles the image first): the
         # window is resampled to at most the configured side, the whole frame to the
         # template's resolution, so both see the target at about the template's scale.
-        shrink = template.scale if full_frame else self._sift_scale(max(crop.shape))
-        near = None if predicted_px is None else predicted_px - np.array([x0, y0])
+        shrink = template.scale if full_frame else self._sift_scale(max(x1 - x0, y1 - y0))
+        if keep_all:
+            # The new template is larger than the old: the window and a descriptor margin.
+            height, width = gray.shape
+            m = _CROP_MARGIN_PX
+            x0, y0, x1, y1 = _clip_rect(x0 - m, y0 - m, x1 + m, y1 + m, width, height)
+        elif predicted_px is not None:
+            # Only the box the predicted keypoints span can hold their matches: SIFT runs
+            # over it (at the window's resolution), about half the window's area.
+            x0, y0, x1, y1 = _predicted_box(predicted_px, window)
+            if x1 - x0 < 16 or y1 - y0 < 16:
+                return lost, None
+        crop = gray[y0:y1, x0:x1]
+        near = None if predicted_px is None or keep_all else predicted_px - np.array([x0, y0])
         keypoints, descriptors, frame_pts = _detect(sift, crop, shrink, near)
         if descriptors is None or len(keypoints) < 4:
-            return lost
+            return lost, None
         frame_pts += np.array([x0, y0])
-        knn = matcher.knnMatch(np.asarray(descriptors, dtype=np.float32), k=2)
+        descriptors = np.asarray(descriptors, dtype=np.float32)
+        found = _Detections(frame_pts, descriptors, (x0, y0, x1, y1), shrink) if keep_all else None
+        return self._locate(template, matcher, frame_pts, descriptors, lost), found
+
+    def _locate(
+        self,
+        template: Template,
+        matcher: cv2.FlannBasedMatcher,
+        frame_pts: np.ndarray,
+        descriptors: np.ndarray,
+        lost: TrackResult,
+    ) -> TrackResult:
+        """Match the keypoints to the template; the homography, trimmed, and its evidence."""
+        window, full_frame = lost.window, lost.full_frame
+        knn = matcher.knnMatch(descriptors, k=2)
         best: dict[int, tuple[float, int]] = {}
         ratio = self._vision.ratio_test
         for pair in knn:
