@@ -9,7 +9,7 @@ import { LiveView } from "./video.js";
 const JOG_PERIOD_MS = 50; // 20 Hz while a stick is held; the server deadman is 0.3 s
 const TAP_SLOP_PX = 24; // a touch that wanders less than this is a tap, not a drag
 const TAP_MAX_MS = 2000;
-const PREVIEW_WAIT_MS = 2000; // no snapped answer by then: offer the raw tap point
+const PREVIEW_WAIT_MS = 2000; // no answer by then: offer the raw tap point (a later answer still counts)
 const POWER_WAIT_MS = 4000;
 const STATUS_STALE_MS = 2000;
 const TOAST_MS = 4000;
@@ -46,7 +46,7 @@ class Gui {
     this.clientId = null;
     this.controllerId = null;
     this.controller = null; // null: not told yet
-    this.preview = null; // {phase: "asking"|"shown"|"starting", x, y, seq, snapped}
+    this.preview = null; // {phase: "asking"|"shown"|"starting", x, y, tap, seq, snapped, answered}
     this.previewTimer = null;
     this.powerWanted = null;
     this.powerTimer = null;
@@ -118,9 +118,10 @@ class Gui {
         }
         break;
       case "target_preview":
-        if (this.preview?.phase === "asking") {
+        // A slow answer still moves the marker while the choice is open, if it is for this tap.
+        if (this.previewAnswers(msg)) {
           clearTimeout(this.previewTimer);
-          this.showPreview(msg.x, msg.y, Boolean(msg.snapped));
+          this.showPreview(msg.x, msg.y, Boolean(msg.snapped), true);
         }
         break;
       case "target_started":
@@ -295,19 +296,28 @@ class Gui {
     if (!p) return;
     const x = Math.round(p.x * 10) / 10;
     const y = Math.round(p.y * 10) / 10;
-    this.preview = { phase: "asking", x, y, seq: this.view.seq, snapped: false };
+    const seq = this.view.seq;
+    this.preview = { phase: "asking", x, y, tap: [x, y], seq, snapped: false, answered: false };
     this.view.setMarker({ x, y, kind: "pending" });
-    this.conn.send({ type: "target", x, y, frame_seq: this.view.seq, confirm: false });
+    this.conn.send({ type: "target", x, y, frame_seq: seq, confirm: false });
     clearTimeout(this.previewTimer);
     this.previewTimer = setTimeout(() => {
-      if (this.preview?.phase === "asking") this.showPreview(x, y, false);
+      if (this.preview?.phase === "asking") this.showPreview(x, y, false, false);
     }, PREVIEW_WAIT_MS);
     this.render();
   }
 
-  showPreview(x, y, snapped) {
+  /** Whether a target_preview message answers the tap now on screen (not an earlier one). */
+  previewAnswers(msg) {
+    const p = this.preview;
+    if (!p || p.answered || p.phase === "starting") return false;
+    if (!Array.isArray(msg.tap)) return p.phase === "asking"; // no echo: only an in-time answer
+    return Math.abs(msg.tap[0] - p.tap[0]) < 0.05 && Math.abs(msg.tap[1] - p.tap[1]) < 0.05;
+  }
+
+  showPreview(x, y, snapped, answered) {
     if (!this.preview) return;
-    this.preview = { ...this.preview, phase: "shown", x, y, snapped };
+    this.preview = { ...this.preview, phase: "shown", x, y, snapped, answered };
     this.view.setMarker({ x, y, kind: "preview" });
     this.render();
   }
@@ -522,8 +532,10 @@ class Gui {
       setText(title, "Finding the button…");
     } else if (p?.phase === "starting") {
       setText(title, "Starting…");
+    } else if (p?.snapped) {
+      setText(title, "Press this button?");
     } else if (p) {
-      setText(title, p.snapped ? "Press this button?" : "Press here? (no button found)");
+      setText(title, p.answered ? "Press here? (no button found)" : "Press here? (still looking…)");
     }
     setText($("cancel"), running ? "✗ Cancel press" : "✗ Cancel");
     const order = ["mapping", "approaching", "pressing", "retracting"];

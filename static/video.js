@@ -108,6 +108,8 @@ export class LiveView {
   /** Mark a chosen point (frame pixels); kind "pending" (asked) or "preview" (server's answer). */
   setMarker(marker) {
     this.marker = marker;
+    // Test hook: what the marker shows, in frame pixels.
+    this.canvas.dataset.marker = marker ? `${marker.kind} ${marker.x} ${marker.y}` : "";
     this.draw();
   }
 

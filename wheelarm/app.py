@@ -263,16 +263,26 @@ class App:
             self._state = "idle"
 
     async def preview_target(self, x: float, y: float, frame_seq: int | None) -> dict[str, Any]:
-        """Where a tap would aim: snapped to a nearby button, not yet started."""
+        """Where a tap would aim: snapped to a nearby button, not yet started.
+
+        The snap uses frame ``frame_seq`` (the one the user saw) while the vision still keeps
+        it, else the newest, exactly as ``select_target`` does; ``tap`` echoes the tapped pixel
+        so the GUI can tell which tap a late answer belongs to.
+        """
         self._check_pixel(x, y)
-        frame = self.topics.frames.latest()
+        frame: Frame | None = None
+        if self._started and frame_seq is not None:
+            # The vision's frame history is where select() takes its template from.
+            frame = self.vision._frame_history.get(frame_seq)
+        if frame is None:
+            frame = self.topics.frames.latest()
         if frame is None:
             raise TargetRejectedError("no camera image yet", status=503)
         gray = to_gray(frame.image)
         radius = self.config.vision.snap_radius_px
         sx, sy = await self.clock.run_blocking(snap_to_button, gray, (x, y), radius)
         snapped = (sx, sy) != (x, y)
-        return {"x": sx, "y": sy, "snapped": snapped, "frame_seq": frame_seq}
+        return {"x": sx, "y": sy, "snapped": snapped, "frame_seq": frame_seq, "tap": [x, y]}
 
     async def select_target(self, x: float, y: float, frame_seq: int | None) -> dict[str, Any]:
         """A confirmed touch: take the template from that frame and start the press task."""

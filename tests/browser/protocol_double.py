@@ -41,6 +41,7 @@ class DoubleState:
         default_factory=lambda: [(160.0, 120.0), (320.0, 240.0), (480.0, 360.0)]
     )
     snap_radius_px: float = 40.0
+    hold_previews: bool = False  # keep preview answers back until release_previews()
     frames_on: bool = True
     frame_period_s: float = 0.05
     seq: int = 0
@@ -58,6 +59,7 @@ class ProtocolDouble:
         self.token = token
         self.s = DoubleState()
         self.clients: dict[int, web.WebSocketResponse] = {}
+        self.held_previews: list[tuple[web.WebSocketResponse, dict[str, Any]]] = []
         self.loop = asyncio.new_event_loop()
         self.port = 0
         self._runner: web.AppRunner | None = None
@@ -120,6 +122,12 @@ class ProtocolDouble:
         """Close every socket, as a server restart or Wi-Fi loss would."""
         for ws in list(self.clients.values()):
             await ws.close(code=1001, message=b"going away")
+
+    async def release_previews(self) -> None:
+        """Send the preview answers held back, as a slow server finally would."""
+        held, self.held_previews = self.held_previews, []
+        for ws, body in held:
+            await self._send(ws, body)
 
     def commands_of(self, kind: str) -> list[dict[str, Any]]:
         return [msg for _, msg in list(self.s.commands) if msg.get("type") == kind]
@@ -259,4 +267,15 @@ class ProtocolDouble:
             near = min(s.buttons_px, key=lambda b: (b[0] - x) ** 2 + (b[1] - y) ** 2)
             snapped = (near[0] - x) ** 2 + (near[1] - y) ** 2 <= s.snap_radius_px**2
             px, py = near if snapped else (x, y)
-            await self._send(ws, {"type": "target_preview", "x": px, "y": py, "snapped": snapped})
+            answer = {
+                "type": "target_preview",
+                "x": px,
+                "y": py,
+                "snapped": snapped,
+                "frame_seq": msg.get("frame_seq"),
+                "tap": [x, y],
+            }
+            if s.hold_previews:
+                self.held_previews.append((ws, answer))
+            else:
+                await self._send(ws, answer)

@@ -147,16 +147,17 @@ def test_tap_on_a_button_previews_that_button(
     u, v = button["pixel"]
     # A tremor-sized miss: 60 % of the radius off centre still selects the button.
     phone.page.touchscreen.tap(*phone.video_point(u + 0.6 * radius_px, v, 640, 480))
-    phone.page.wait_for_selector("[data-testid=confirm]:not([disabled])")
-    previews = phone.received_of("target_preview")
-    assert previews, "the server did not answer the tap with a preview"
-    preview = previews[-1]
+    phone.wait_until(lambda: phone.received_of("target_preview"), "the server's preview", 10)
+    preview = phone.received_of("target_preview")[-1]
+    assert preview["snapped"] is True, preview
     miss = np.hypot(preview["x"] - u, preview["y"] - v)
-    assert miss < radius_px, (
-        f"preview {miss:.1f} px from the button centre (radius {radius_px:.1f})"
+    assert miss < 3.0, f"snapped {miss:.1f} px from the button centre (radius {radius_px:.1f})"
+    phone.page.wait_for_function(
+        "document.getElementById('task-title').textContent === 'Press this button?'"
     )
-    if preview["snapped"]:
-        assert miss < 0.35 * radius_px, "a snapped preview is at the button's centre"
+    marker = (phone.attr("video", "data-marker") or "").split()
+    assert marker[0] == "preview"
+    assert np.hypot(float(marker[1]) - u, float(marker[2]) - v) < 3.0
     phone.page.click("[data-testid=cancel]")
 
 

@@ -226,6 +226,51 @@ def test_tap_preview_snaps_then_confirm_sends_the_snapped_point(
     wait_commands(double, "cancel")
 
 
+def task_title(phone: Phone) -> str:
+    return str(phone.page.evaluate("document.getElementById('task-title').textContent"))
+
+
+def test_a_late_snapped_answer_still_moves_the_open_choice(
+    new_phone: Callable[..., Phone], double: ProtocolDouble
+) -> None:
+    double.s.hold_previews = True  # a server busy with vision work answers late
+    p = new_phone()
+    p.page.clock.install()
+    p.page.goto(f"{double.url}/?token={TOKEN}")
+    p.wait_frames(2)
+    p.page.clock.pause_at(p.page.evaluate("Date.now()") / 1000 + 0.1)  # seconds
+    p.page.touchscreen.tap(*p.video_point(330, 228, 640, 480))  # near the (320, 240) button
+    wait_commands(double, "target")
+    p.page.clock.run_for(2100)  # past the GUI's wait for an answer
+    assert task_title(p) == "Press here? (still looking…)"
+    assert p.attr("video", "data-marker") == "preview 330 228"
+    p.page.clock.resume()
+    double.call(double.release_previews)
+    p.page.wait_for_function(
+        "document.getElementById('task-title').textContent === 'Press this button?'"
+    )
+    assert p.attr("video", "data-marker") == "preview 320 240"
+    p.page.click("[data-testid=confirm]")
+    wait_commands(double, "target", 2)
+    confirmed = double.commands_of("target")[-1]
+    assert confirmed["confirm"] is True and (confirmed["x"], confirmed["y"]) == (320.0, 240.0)
+
+
+def test_a_late_answer_to_an_earlier_tap_is_ignored(phone: Phone, double: ProtocolDouble) -> None:
+    double.s.hold_previews = True
+    phone.page.touchscreen.tap(*phone.video_point(170, 130, 640, 480))  # near (160, 120)
+    wait_commands(double, "target")
+    phone.page.click("[data-testid=cancel]")
+    phone.page.touchscreen.tap(*phone.video_point(470, 350, 640, 480))  # near (480, 360)
+    wait_commands(double, "target", 2)
+    double.call(double.release_previews)  # both answers arrive now, the stale one first
+    phone.page.wait_for_function(
+        "document.getElementById('task-title').textContent === 'Press this button?'"
+    )
+    phone.wait_until(lambda: len(phone.received_of("target_preview")) == 2, "both answers")
+    assert phone.attr("video", "data-marker") == "preview 480 360"
+
+
 def test_cancel_on_the_preview_sends_nothing_and_brings_the_sticks_back(
     phone: Phone, double: ProtocolDouble
 ) -> None:
