@@ -19,6 +19,12 @@ CONFIGS = Path(__file__).resolve().parent / "configs"
 INVALID = sorted(CONFIGS.glob("*.yaml"))
 
 
+def fixture_overrides(path: Path) -> list[str]:
+    """The ``# set: dotted.path=VALUE`` lines: a fixture's ``--set`` overrides."""
+    lines = path.read_text().splitlines()
+    return [line.removeprefix("# set: ") for line in lines if line.startswith("# set: ")]
+
+
 def expected_messages(path: Path) -> list[str]:
     arms = ", ".join(sorted(entry_points("arm")))
     lines = path.read_text().splitlines()
@@ -78,7 +84,7 @@ def test_invalid_config_gives_exact_messages(path: Path) -> None:
     expected = expected_messages(path)
     assert expected, f"{path.name} has no '# expect:' lines"
     with pytest.raises(ConfigError) as info:
-        load_config(path)
+        load_config(path, fixture_overrides(path))
     assert info.value.messages == expected
 
 

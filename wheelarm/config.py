@@ -180,7 +180,7 @@ class VisionConfig(Section):
 class ControlConfig(Section):
     """Control loop, PBVS gains, resolved-rate limits and jogging."""
 
-    rate_hz: float = Field(50.0, ge=20, le=500, description="PBVS loop and servo writer rate")
+    rate_hz: float = Field(50.0, ge=50, le=500, description="PBVS loop and servo writer rate")
     command_timeout_s: float = Field(0.1, gt=0, description="stale twist halts the arm")
     jog_timeout_s: float = Field(0.3, gt=0, le=2.0, description="deadman for a jog command")
     jog_linear_speed_mps: float = Field(0.05, gt=0, description="full-stick translation speed")
@@ -409,16 +409,25 @@ def _format_errors(
         dotted = ".".join(str(p) for p in loc) or "(top level)"
         message = err["msg"].removeprefix("Value error, ")
         got = "" if err["type"] == "missing" else f" (got {_short(err.get('input'))})"
-        override = next((k for k in overridden if dotted == k or dotted.startswith(k + ".")), None)
-        if override is not None:
-            where = f"--set {override}={overridden[override]}"
-        else:
-            probe = loc
-            while probe and probe not in lines:
-                probe = probe[:-1]
-            where = f"{source}:{lines.get(probe, 1)}"
-        messages.append(f"{where}: {dotted}: {message}{got}")
+        messages.append(f"{error_source(loc, source, lines, overridden)}: {dotted}: {message}{got}")
     return messages
+
+
+def error_source(
+    loc: tuple[str | int, ...],
+    source: str,
+    lines: dict[tuple[str | int, ...], int],
+    overridden: dict[str, str],
+) -> str:
+    """Where the value at ``loc`` came from: ``--set KEY=VALUE`` that set it, else FILE:LINE."""
+    dotted = ".".join(str(p) for p in loc)
+    override = next((k for k in overridden if dotted == k or dotted.startswith(k + ".")), None)
+    if override is not None:
+        return f"--set {override}={overridden[override]}"
+    probe = loc
+    while probe and probe not in lines:
+        probe = probe[:-1]
+    return f"{source}:{lines.get(probe, 1)}"
 
 
 def parse_override(text: str) -> tuple[str, Any]:

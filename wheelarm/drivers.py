@@ -238,19 +238,17 @@ def validate_driver_options(
     overridden: dict[str, str],
 ) -> list[str]:
     """Check each chosen driver exists and accepts its options; one message per problem."""
-    from wheelarm.config import format_validation_errors
+    from wheelarm.config import error_source, format_validation_errors
 
     problems = []
     for kind in GROUPS:
         section = getattr(drivers, kind)
         prefix: tuple[str | int, ...] = ("drivers", kind)
-        line = lines.get((*prefix, "driver"), lines.get(prefix, 1))
         try:
             cls = load_driver_class(kind, section.driver)
         except (DriverNotFoundError, DriverUnavailableError) as exc:
-            problems.append(
-                f"{source}:{line}: drivers.{kind}.driver: {exc} (got {section.driver!r})"
-            )
+            where = error_source((*prefix, "driver"), source, lines, overridden)
+            problems.append(f"{where}: drivers.{kind}.driver: {exc} (got {section.driver!r})")
             continue
         try:
             cls.Options.model_validate(section.options())
