@@ -97,7 +97,7 @@ vision:
     stale_s: 0.5                   # no new frame for this long counts as LOST (s)
 
 control:
-  rate_hz: 50.0                 # PBVS loop and servo writer rate (Hz)
+  rate_hz: 50.0                 # PBVS loop and servo writer rate, 50..500 (Hz)
   command_timeout_s: 0.1        # a twist older than this halts the arm (s)
   jog_timeout_s: 0.3            # deadman: a jog command moves the arm at most this long (s)
   jog_linear_speed_mps: 0.05    # full-deflection joystick translation speed (m/s)
