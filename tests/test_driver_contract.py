@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import asyncio
+import inspect
+import json
+import subprocess
+import sys
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +32,21 @@ from wheelarm.errors import DriverNotFoundError
 
 ROOT = Path(__file__).resolve().parent.parent
 ALL = [(kind, name) for kind in GROUPS for name in sorted(entry_points(kind))]
+ASYNC_METHODS = {
+    "camera": ("start", "stop", "next_frame"),
+    "range": ("start", "stop", "read"),
+    "contact": ("start", "stop", "read"),
+    "arm": ("start", "stop", "read_state", "command_velocity", "set_torque"),
+}
+SYNC_METHODS = {
+    "camera": ("health",),
+    "range": ("health",),
+    "contact": ("health",),
+    "arm": ("health", "emergency_stop"),
+}
+# Top-level packages of hardware access: importing any of them means a driver not chosen was
+# loaded (the sim drivers need none of them).
+HARDWARE_PACKAGES = ("wheelarm_rpi", "serial", "gpiozero", "picamera2", "lgpio", "spidev")
 
 
 def test_every_kind_has_a_sim_driver() -> None:
@@ -44,8 +64,14 @@ def test_static_contract(kind: str, name: str) -> None:
         cls.Options.model_validate({"no_such_option_for_any_driver": 1})
     reason = cls.availability()
     assert reason is None or (isinstance(reason, str) and reason and "\n" not in reason)
-    for method in ("start", "stop", "health"):
-        assert callable(getattr(cls, method))
+    # The app awaits these and calls the others from anywhere (emergency_stop from any thread),
+    # so a driver that overrides one must keep it async, or sync, as the base class has it.
+    for method in ASYNC_METHODS[kind]:
+        assert inspect.iscoroutinefunction(getattr(cls, method)), f"{method} must be async"
+    for method in SYNC_METHODS[kind]:
+        assert not inspect.iscoroutinefunction(getattr(cls, method)), f"{method} must be sync"
+    hints = typing.get_type_hints(cls.health)
+    assert hints["return"] is Health, "health() must be declared to return a Health"
 
 
 def test_unknown_driver_names_the_installed_ones() -> None:
@@ -104,8 +130,62 @@ async def test_sim_drivers_behave_as_the_protocols_say() -> None:
         await clock.advance(0.3)
         assert np.allclose((await arm.read_state()).positions_rad, held, atol=1e-3)
         assert not np.allclose(held, state.positions_rad)
-        for driver in drivers.values():
-            assert isinstance(driver.health(), Health)
+        for kind, driver in drivers.items():
+            health = driver.health()
+            assert isinstance(health, Health) and isinstance(health.message, str), kind
+            assert health.ok is True, f"{kind}: a started sim driver is healthy ({health})"
     finally:
         for driver in drivers.values():
             await driver.stop()
+
+
+IMPORTS_AFTER_LOAD = """
+import asyncio, json, sys
+from wheelarm.config import load_config
+config = load_config(sys.argv[1], sys.argv[2:])
+if config.drivers.arm.driver == "sim":
+    from wheelarm.app import App
+    from wheelarm.clock import LockstepClock
+
+    async def run() -> None:
+        clock = LockstepClock()
+        app = App(config, clock=clock, token="t")
+        await app.start()
+        await clock.advance(0.1)
+        assert app.status()["frame_seq"] is not None
+        await app.stop()
+
+    asyncio.run(run())
+print(json.dumps(sorted(sys.modules)))
+"""
+
+
+def _modules_after_load(*overrides: str) -> set[str]:
+    proc = subprocess.run(
+        [sys.executable, "-c", IMPORTS_AFTER_LOAD, str(ROOT / "config.yaml"), *overrides],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr
+    return set(json.loads(proc.stdout.strip().splitlines()[-1]))
+
+
+def _hardware(modules: set[str]) -> list[str]:
+    return sorted(m for m in modules if m.split(".")[0] in HARDWARE_PACKAGES)
+
+
+def test_only_the_chosen_drivers_are_imported() -> None:
+    # The whole app on the sim drivers, started and stopped: no hardware module at all.
+    modules = _modules_after_load("sim.clock=lockstep")
+    assert "wheelarm_sim.drivers" in modules
+    assert _hardware(modules) == []
+    # A config choosing one hardware driver loads that driver's module and no other driver's.
+    joints = ", ".join(f"{{id: {i}, offset_ticks: 2048, direction: 1}}" for i in range(1, 6))
+    modules = _modules_after_load(f"drivers.arm={{driver: dynamixel, joints: [{joints}]}}")
+    drivers = {m for m in _hardware(modules) if m.startswith("wheelarm_rpi.")}
+    assert "wheelarm_rpi.dynamixel_arm" in drivers
+    others = {ep.value.split(":")[0] for kind in GROUPS for ep in entry_points(kind).values()}
+    others -= {"wheelarm_rpi.dynamixel_arm", "wheelarm_sim.drivers"}
+    assert not drivers & others, f"drivers that were not chosen were imported: {drivers & others}"

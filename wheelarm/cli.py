@@ -21,32 +21,44 @@ DEFAULT_CONFIG = "config.yaml"
 SHUTDOWN_GRACE_S = 1.5
 
 
-def _common() -> argparse.ArgumentParser:
+def _common(top_level: bool) -> argparse.ArgumentParser:
+    """``--config``, ``--set`` and ``-v``, accepted before and after the subcommand.
+
+    argparse copies every subcommand default over the top-level value, so the subcommand's
+    copies default to SUPPRESS and keep their ``--set`` items apart: ``parse_args`` combines
+    both positions (the subcommand's ``--config`` wins; ``--set`` items accumulate, top first).
+    """
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument(
         "--config",
-        default=DEFAULT_CONFIG,
+        default=DEFAULT_CONFIG if top_level else argparse.SUPPRESS,
         metavar="PATH",
-        help="config file (default: %(default)s)",
+        help=f"config file (default: {DEFAULT_CONFIG})",
     )
     common.add_argument(
         "--set",
-        dest="overrides",
+        dest="overrides" if top_level else "sub_overrides",
         action="append",
-        default=[],
+        default=[] if top_level else argparse.SUPPRESS,
         metavar="dotted.path=VALUE",
         help="override a config key (VALUE is YAML); repeatable",
     )
-    common.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    common.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        default=False if top_level else argparse.SUPPRESS,
+        help="debug logging",
+    )
     return common
 
 
 def build_parser() -> argparse.ArgumentParser:
-    common = _common()
+    common = _common(top_level=False)
     parser = argparse.ArgumentParser(
         prog="wheelarm",
         description="One-touch button pressing for a wheelchair-mounted robot arm.",
-        parents=[common],
+        parents=[_common(top_level=True)],
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -77,6 +89,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("doctor", parents=[common], help="check every configured device")
     return parser
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """The command line, with ``--config``/``--set``/``-v`` from both sides of the command."""
+    args = build_parser().parse_args(argv)
+    args.overrides = [*args.overrides, *vars(args).pop("sub_overrides", [])]
+    return args
 
 
 def _load(args: argparse.Namespace) -> Config:
@@ -141,11 +160,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_drivers(args: argparse.Namespace) -> int:
     from wheelarm.drivers import GROUPS, list_drivers
 
-    rows = list_drivers()
+    # The list is most useful when the config names a driver that is not installed, so a
+    # config error does not hide it: the drivers are listed, then the errors, then status 2.
+    problems: list[str] = []
     try:
         config: Config | None = _load(args)
-    except ConfigError:
-        config = None
+    except ConfigError as exc:
+        config, problems = None, exc.messages
+    rows = list_drivers()
     width = max((len(r.name) for r in rows), default=4)
     for kind, group in GROUPS.items():
         print(f"{kind} ({group}):")
@@ -157,6 +179,11 @@ def cmd_drivers(args: argparse.Namespace) -> int:
             mark = "*" if row.name == chosen else " "
             state = "ok" if row.reason is None else f"unavailable: {row.reason}"
             print(f" {mark}{row.name:<{width}}  {state}")
+    if config is None:
+        print("(config invalid: no driver marked as chosen)")
+        for line in problems:
+            print(line, file=sys.stderr)
+        return 2
     print("(* = chosen in the config)")
     return 0
 
@@ -239,7 +266,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # OpenBLAS's threaded kernels run ~100x slower when the other core is busy (the mapper and
     # the tracker share two cores); numpy is not imported yet, so this still takes effect.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    args = build_parser().parse_args(argv)
+    args = parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
