@@ -15,6 +15,7 @@ from wheelarm.app import App
 from wheelarm.errors import TargetRejectedError
 from wheelarm.web.auth import make_auth_middleware
 from wheelarm.web.messages import FaultRequest, JogRequest, PowerRequest, TargetRequest, describe
+from wheelarm.web.overlays import FingerPathOverlay
 from wheelarm.web.stream import FrameEncoder, mjpeg_handler, snapshot_handler
 from wheelarm.web.ws import WebSocketHandler
 
@@ -166,6 +167,8 @@ def create_web_app(app: App, start_app: bool = True) -> web.Application:
         middlewares=[make_auth_middleware(app.token)], client_max_size=64 * 1024
     )
     web_app[APP_KEY] = app
+    # Drawn first, under the vision's overlay that app.start() adds.
+    app.overlays.append(FingerPathOverlay(app))
     encoder = FrameEncoder(app.topics.frames, app.clock, app.config.web.jpeg_quality, app.overlays)
     web_app[ENCODER_KEY] = encoder
     web_app[WS_KEY] = WebSocketHandler(app, encoder)
