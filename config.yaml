@@ -133,7 +133,7 @@ web:
   host: 0.0.0.0            # address to listen on
   port: 8080               # TCP port
   token: null              # pairing token; WHEELARM_TOKEN overrides; null = random at start
-  stream_fps: 15.0         # MJPEG / WebSocket image rate per client (frames/s)
+  stream_fps: 15.0         # WebSocket image rate per client; /stream.mjpg sends every new frame, newest only (frames/s)
   jpeg_quality: 80         # JPEG quality of the stream (10-100)
   max_message_bytes: 4096  # WebSocket messages above this size are refused (bytes)
   max_messages_per_s: 60.0 # WebSocket messages above this rate are refused (1/s)

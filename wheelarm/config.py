@@ -250,7 +250,7 @@ class WebConfig(Section):
     host: str = "0.0.0.0"
     port: int = Field(8080, ge=0, le=65535)
     token: str | None = Field(None, description="pairing token; random when unset")
-    stream_fps: float = Field(15.0, gt=0, le=60)
+    stream_fps: float = Field(15.0, gt=0, le=60, description="WebSocket frames/s per client")
     jpeg_quality: int = Field(80, ge=10, le=100)
     max_message_bytes: int = Field(4096, ge=256)
     max_messages_per_s: float = Field(60.0, gt=0)

@@ -4,12 +4,31 @@ from __future__ import annotations
 
 import asyncio
 import socket
+from collections.abc import Awaitable, Callable
+from typing import Any
 
 import cv2
 import numpy as np
+import pytest
 from aiohttp import ClientResponse
+from aiohttp.test_utils import TestClient
 
-from tests.web.conftest import TOKEN, Harness
+from tests.web.conftest import ROOT, TOKEN, Harness
+from wheelarm.app import App
+from wheelarm.bench.control import IdealArm
+from wheelarm.clock import LockstepClock
+from wheelarm.config import load_config
+from wheelarm.drivers import (
+    CameraDriver,
+    ContactDriver,
+    ContactReading,
+    DriverContext,
+    Frame,
+    NoOptions,
+    RangeDriver,
+    RangeReading,
+)
+from wheelarm.web.server import create_web_app
 
 STATUS_FIELDS = {
     "state",
@@ -219,3 +238,84 @@ async def test_a_zero_jog_after_stop_does_not_leave_stopped(harness: Harness) ->
     assert resp.status == 200
     await harness.clock.advance(0.1)
     assert (await harness.get_json("/api/status"))["state"] == "jogging"
+
+
+async def test_status_reports_the_control_loop_period_rate_and_jitter(harness: Harness) -> None:
+    await harness.clock.advance(1.0)
+    motion = (await harness.get_json("/api/status"))["motion"]
+    rate_hz = harness.app.config.control.rate_hz
+    # The lockstep clock wakes the writer exactly on its schedule: period 1/rate, no jitter.
+    assert motion["period_s"] == pytest.approx(1.0 / rate_hz, abs=1e-9)
+    assert motion["rate_hz"] == pytest.approx(rate_hz, rel=1e-6)
+    assert motion["jitter_p99_s"] == pytest.approx(0.0, abs=1e-9)
+    assert motion["overruns"] == 0
+    assert motion["compute_s"] >= 0.0
+
+
+async def test_status_period_follows_the_configured_rate(
+    aiohttp_client: Callable[..., Awaitable[TestClient]],
+) -> None:
+    config = load_config(ROOT / "config.yaml", ["sim.clock=lockstep", "control.rate_hz=80"])
+    clock = LockstepClock()
+    client = await aiohttp_client(create_web_app(App(config, clock=clock, token=TOKEN)))
+    await clock.advance(1.0)
+    resp = await client.get("/api/status", headers={"Authorization": f"Bearer {TOKEN}"})
+    motion = (await resp.json())["motion"]
+    assert motion["period_s"] == pytest.approx(1.0 / 80.0, abs=1e-9)
+    assert motion["rate_hz"] == pytest.approx(80.0, rel=1e-6)
+
+
+class _StandInCamera(CameraDriver):
+    """A grey 30 fps camera that is not the simulator."""
+
+    def __init__(self, context: DriverContext) -> None:
+        super().__init__(NoOptions(), context)
+        self.clock = context.clock
+        cam = context.config.camera_model
+        self.image = np.full((cam.height, cam.width, 3), 128, np.uint8)
+        self.seq = -1
+
+    async def next_frame(self, after_seq: int = -1) -> Frame:
+        await self.clock.sleep(1.0 / 30.0)
+        self.seq += 1
+        return Frame(self.seq, self.clock.now(), self.image)
+
+
+class _StandInRange(RangeDriver):
+    async def read(self) -> RangeReading:
+        await self.context.clock.sleep(1.0 / 16.0)
+        return RangeReading(0.5, "ok", self.context.clock.now())
+
+
+class _StandInContact(ContactDriver):
+    async def read(self) -> ContactReading:
+        return ContactReading(0.0, None, False, self.context.clock.now())
+
+
+async def test_sim_endpoints_answer_404_with_non_sim_drivers(
+    aiohttp_client: Callable[..., Awaitable[TestClient]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    config = load_config(ROOT / "config.yaml", ["sim.clock=lockstep"])
+    clock = LockstepClock()
+
+    def stand_in(kind: str, config: Any, context: DriverContext) -> Any:
+        if kind == "camera":
+            return _StandInCamera(context)
+        if kind == "range":
+            return _StandInRange(NoOptions(), context)
+        if kind == "contact":
+            return _StandInContact(NoOptions(), context)
+        return IdealArm(context.clock, config)
+
+    monkeypatch.setattr("wheelarm.app.create_driver", stand_in)
+    app = App(config, clock=clock, token=TOKEN)
+    client = await aiohttp_client(create_web_app(app))
+    await clock.advance(0.2)
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    status = await (await client.get("/api/status", headers=auth)).json()
+    assert status["frame_seq"] is not None and status["powered"] is True  # the app runs
+    for method, body in (("GET", None), ("POST", {"kind": "sonar_dropout"}), ("DELETE", None)):
+        path = "/api/sim/truth" if method == "GET" else "/api/sim/fault"
+        resp = await client.request(method, path, json=body, headers=auth)
+        assert resp.status == 404, (method, path)
+        assert "no simulator" in (await resp.json())["error"]
