@@ -49,7 +49,7 @@ _PREDICTED_RADIUS_PX = 8.0
 # A frame whose ROI is within this factor of the refresh size keeps all its descriptors; its
 # keypoints become the new template when their resolution is within the tolerance of the
 # template's (relative).
-_REFRESH_NEAR = 1.05
+_REFRESH_NEAR = 1.01
 _REUSE_SCALE_TOLERANCE = 0.1
 # A homography that shrinks or grows the ROI area by more than this is a false lock.
 _MAX_AREA_RATIO = 25.0
@@ -143,6 +143,7 @@ class _State:
     last: TrackResult | None
     last_good: TrackResult | None
     reference_inliers: int = 0  # inliers of the first fix against the current template
+    previous_good: TrackResult | None = None  # the good result before ``last_good``
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -601,10 +602,12 @@ class SiftTracker:
         predicted = self._predicted_keypoints(model, motion_hint_px)
         # A frame that will likely refresh the template keeps every descriptor of its box:
         # the new template comes from them instead of another SIFT pass.
-        keep_all = predicted is not None and self._refresh_due(model, motion_hint_px)
+        cover = None
+        if predicted is not None:
+            cover = self._refresh_cover(model, motion_hint_px, (width, height))
         with self._track_lock:
             result, found = self._match(
-                gray, window, self._track_sift, model, False, predicted, keep_all
+                gray, window, self._track_sift, model, False, predicted, cover
             )
             if predicted is not None and not result.tracked:
                 # The prediction can be off (a jolt, a bad motion hint): the whole window
@@ -620,15 +623,32 @@ class SiftTracker:
                     self._state.reference_inliers = 0
         return result
 
-    def _refresh_due(self, model: _Model, motion_hint_px: tuple[float, float] | None) -> bool:
-        """Whether the predicted ROI is near the size change that refreshes the template."""
+    def _refresh_cover(
+        self,
+        model: _Model,
+        motion_hint_px: tuple[float, float] | None,
+        image_size: tuple[int, int],
+    ) -> tuple[int, int, int, int] | None:
+        """When the ROI, growing or shrinking as over the last two good frames, will reach the
+        size change that refreshes the template in this frame: the rectangle the new
+        template's square needs searched (else None)."""
         with self._state_lock:
-            good = self._state.last_good
-        if good is None or good.corners_px is None or motion_hint_px is None:
-            return False
-        ratio = _area(good.corners_px) / max(_area(model.template.roi_corners_px), 1e-9)
+            good, before = self._state.last_good, self._state.previous_good
+        if motion_hint_px is None or good is None or good.corners_px is None:
+            return None
+        if before is None or before.corners_px is None or good.pixel is None:
+            return None
+        area = _area(good.corners_px)
+        trend = min(max(area / max(_area(before.corners_px), 1e-9), 0.5), 2.0)
+        ratio = area * trend / max(_area(model.template.roi_corners_px), 1e-9)
         near = _REFRESH_AREA_RATIO / _REFRESH_NEAR
-        return not 1.0 / near < ratio < near
+        if 1.0 / near < ratio < near:
+            return None
+        side = max(_corner_extent(good.corners_px) * math.sqrt(trend), self._vision.roi_size_px)
+        half = side / 2.0 + _CROP_MARGIN_PX + _PREDICTED_RADIUS_PX
+        x = good.pixel[0] + motion_hint_px[0]
+        y = good.pixel[1] + motion_hint_px[1]
+        return _clip_rect(x - half, y - half, x + half, y + half, *image_size)
 
     def _refresh(
         self,
@@ -686,6 +706,7 @@ class SiftTracker:
                 return
             self._state.last = result
             if result.tracked:
+                self._state.previous_good = self._state.last_good
                 self._state.last_good = result
 
     def _guided_matches(
@@ -742,9 +763,10 @@ class SiftTracker:
         model: _Model,
         full_frame: bool,
         predicted_px: np.ndarray | None = None,
-        keep_all: bool = False,
+        cover: tuple[int, int, int, int] | None = None,
     ) -> tuple[TrackResult, _Detections | None]:
-        """The target in ``window``, and (with ``keep_all``) every keypoint SIFT found there."""
+        """The target in ``window``, and (with ``cover``, a rectangle searched as well) every
+        keypoint SIFT found there."""
         if full_frame:
             template, matcher = self._coarse(model)
         else:
@@ -762,18 +784,17 @@ class SiftTracker:
         # window is resampled to at most the configured side, the whole frame to the
         # template's resolution, so both see the target at about the template's scale.
         shrink = template.scale if full_frame else self._sift_scale(max(x1 - x0, y1 - y0))
-        if keep_all:
-            # The new template is larger than the old: the window and a descriptor margin.
-            height, width = gray.shape
-            m = _CROP_MARGIN_PX
-            x0, y0, x1, y1 = _clip_rect(x0 - m, y0 - m, x1 + m, y1 + m, width, height)
-        elif predicted_px is not None:
+        if predicted_px is not None:
             # Only the box the predicted keypoints span can hold their matches: SIFT runs
             # over it (at the window's resolution), about half the window's area.
             x0, y0, x1, y1 = _predicted_box(predicted_px, window)
+            if cover is not None:
+                x0, y0 = min(x0, cover[0]), min(y0, cover[1])
+                x1, y1 = max(x1, cover[2]), max(y1, cover[3])
             if x1 - x0 < 16 or y1 - y0 < 16:
                 return lost, None
         crop = gray[y0:y1, x0:x1]
+        keep_all = cover is not None
         near = None if predicted_px is None or keep_all else predicted_px - np.array([x0, y0])
         keypoints, descriptors, frame_pts = _detect(sift, crop, shrink, near)
         if descriptors is None or len(keypoints) < 4:
