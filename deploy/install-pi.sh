@@ -20,11 +20,12 @@ for group in video gpio spi dialout; do
 done
 
 mkdir -p "$PREFIX"
-rsync -a --delete --exclude .git --exclude venv "$SRC/" "$PREFIX/src/"
+rsync -a --delete --exclude .git --exclude venv --exclude .venv "$SRC/" "$PREFIX/src/"
 # --system-site-packages: the venv sees the OS's picamera2 and lgpio.
 [[ -d "$PREFIX/venv" ]] || python3 -m venv --system-site-packages "$PREFIX/venv"
 "$PREFIX/venv/bin/pip" install --upgrade pip
-"$PREFIX/venv/bin/pip" install "$PREFIX/src"
+# The constraints keep the OS's numpy 1.x, which picamera2 is built against (numpy 2 breaks it).
+"$PREFIX/venv/bin/pip" install -c "$PREFIX/src/deploy/constraints-pi.txt" "$PREFIX/src"
 chown -R wheelarm:wheelarm "$PREFIX"
 
 mkdir -p /etc/wheelarm

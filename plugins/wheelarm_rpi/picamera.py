@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import importlib.machinery
+import importlib.metadata
 import importlib.util
 import sys
 import time
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -17,6 +20,35 @@ INSTALL_HINT = (
     "picamera2 is not installed: it comes with Raspberry Pi OS (sudo apt install "
     "python3-picamera2) and the venv must be made with --system-site-packages"
 )
+NUMPY_HINT = (
+    "the OS's picamera2 needs the OS's numpy 1.x in the venv: reinstall with "
+    "pip install -c deploy/constraints-pi.txt (sudo deploy/install-pi.sh does)"
+)
+
+
+def numpy_mismatch(spec: importlib.machinery.ModuleSpec) -> str | None:
+    """Why the picamera2 found would fail to import for its numpy, told without importing it.
+
+    The OS's picamera2 sits beside the numpy it was built with; another major version first on
+    the path (pip's numpy 2 in a --system-site-packages venv) breaks its compiled modules.
+    """
+    if spec.origin is None:
+        return None
+    site = Path(spec.origin).parent.parent
+    beside = next(iter(importlib.metadata.distributions(name="numpy", path=[str(site)])), None)
+    if beside is None or beside.version.split(".")[0] == np.__version__.split(".")[0]:
+        return None
+    built = f"picamera2 in {site} is built for numpy {beside.version}, not {np.__version__}"
+    return f"{built}: {NUMPY_HINT}"
+
+
+def import_failure(exc: BaseException) -> str:
+    """One line for a picamera2 that is there but raises on import."""
+    lines = str(exc).strip().splitlines()
+    first = f"{type(exc).__name__}: {lines[0]}" if lines else type(exc).__name__
+    other = "check python3-picamera2 and python3-libcamera, and --system-site-packages"
+    hint = NUMPY_HINT if "numpy" in str(exc).lower() else other
+    return f"picamera2 cannot be imported ({first}): {hint}"
 
 
 class Picamera2Options(CaptureOptions):
@@ -46,9 +78,10 @@ class Picamera2Camera(ThreadedCamera):
 
     @classmethod
     def availability(cls) -> str | None:
-        if "picamera2" in sys.modules or importlib.util.find_spec("picamera2") is not None:
+        if "picamera2" in sys.modules:
             return None
-        return INSTALL_HINT
+        spec = importlib.util.find_spec("picamera2")
+        return INSTALL_HINT if spec is None else numpy_mismatch(spec)
 
     def _controls(self) -> dict[str, Any]:
         opts = self.options
@@ -68,8 +101,12 @@ class Picamera2Camera(ThreadedCamera):
         assert isinstance(opts, Picamera2Options)
         try:
             from picamera2 import Picamera2  # lazily: hardware library
-        except ImportError as exc:
+        except ModuleNotFoundError as exc:
+            if exc.name != "picamera2":
+                raise DriverUnavailableError(import_failure(exc)) from exc
             raise DriverUnavailableError(INSTALL_HINT) from exc
+        except Exception as exc:  # compiled parts built for another numpy raise ValueError
+            raise DriverUnavailableError(import_failure(exc)) from exc
         try:
             camera = Picamera2(opts.camera_num)
         except (IndexError, RuntimeError) as exc:
