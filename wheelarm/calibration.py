@@ -16,6 +16,7 @@ import numpy as np
 import yaml
 
 from wheelarm.clock import Clock, RealClock, wait_for
+from wheelarm.command_clock import command_clock
 from wheelarm.config import Config
 from wheelarm.drivers import CameraDriver, DriverContext, create_driver
 
@@ -404,24 +405,33 @@ async def calibrate_camera_command(
     clock: Clock | None = None,
     out: Callable[[str], None] = print,
 ) -> int:
-    """``wheelarm calibrate camera``: views from the configured camera, calibrate, write."""
-    clock = clock or RealClock()
+    """``wheelarm calibrate camera``: views from the configured camera, calibrate, write.
+
+    Without ``clock``: real time, or with ``sim.clock: lockstep`` a lockstep clock driven here
+    (a simulated or recorded camera then runs as fast as the CPU allows).
+    """
     spec: Board = (
         board
         if isinstance(board, Chessboard | CharucoSpec)
         else Chessboard(board[0], board[1], square_m)
     )
-    camera = create_driver("camera", config, DriverContext(clock, config, {}))
-    assert isinstance(camera, CameraDriver)
+    if isinstance(spec, CharucoSpec):
+        problem = _charuco_problem(spec)
+        if problem:
+            out(problem)
+            return 2
     out(f"Show the board ({_board_words(spec)}) to the camera; hold it still in each place.")
-    await camera.start()
-    try:
-        calib = await calibrate_camera(camera, clock, spec, views, progress=out)
-    except TimeoutError as exc:
-        out(f"calibration stopped: {exc}")
-        return 1
-    finally:
-        await camera.stop()
+    async with command_clock(config, clock) as run_clock:
+        camera = create_driver("camera", config, DriverContext(run_clock, config, {}))
+        assert isinstance(camera, CameraDriver)
+        await camera.start()
+        try:
+            calib = await calibrate_camera(camera, run_clock, spec, views, progress=out)
+        except TimeoutError as exc:
+            out(f"calibration stopped: {exc}")
+            return 1
+        finally:
+            await camera.stop()
     out(calib.summary())
     if calib.rms_px > 1.0:
         out("reprojection error above 1 px: blurred or bent board? Not written; try again.")
@@ -431,10 +441,25 @@ async def calibrate_camera_command(
     return 0
 
 
+def _charuco_problem(spec: CharucoSpec) -> str | None:
+    if not charuco_supported():
+        return "this OpenCV has no ChArUco detector (4.7 or later has): use a chessboard"
+    if not spec.dictionary.startswith("DICT_") or not hasattr(cv2.aruco, spec.dictionary):
+        return f"no ArUco dictionary {spec.dictionary!r} (names like DICT_4X4_50, DICT_5X5_100)"
+    if not 0 < spec.marker_m < spec.square_m:
+        return (
+            f"the markers ({spec.marker_m} m) must be smaller than the squares ({spec.square_m} m)"
+        )
+    return None
+
+
 def _board_words(board: Board) -> str:
     if isinstance(board, Chessboard):
         return f"chessboard, {board.cols}×{board.rows} inner corners, {board.square_m * 1000:g} mm"
-    return f"ChArUco {board.squares_x}×{board.squares_y}, {board.square_m * 1000:g} mm squares"
+    return (
+        f"ChArUco {board.squares_x}×{board.squares_y} squares of {board.square_m * 1000:g} mm, "
+        f"markers {board.marker_m * 1000:g} mm, {board.dictionary}"
+    )
 
 
 # -- joints ---------------------------------------------------------------------------------

@@ -12,10 +12,13 @@ import socket
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from wheelarm.config import Config, load_config
 from wheelarm.errors import ConfigError, WheelarmError
+
+if TYPE_CHECKING:
+    from wheelarm.calibration import Board
 
 DEFAULT_CONFIG = "config.yaml"
 SHUTDOWN_GRACE_S = 1.5
@@ -84,8 +87,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     cal.add_argument("what", choices=["camera", "joints", "finger"])
     cal.add_argument("--views", type=int, default=15, help="camera: views to collect")
-    cal.add_argument("--board", default="9x6", help="camera: inner chessboard corners, COLSxROWS")
-    cal.add_argument("--square-m", type=float, default=0.025, help="camera: square size (m)")
+    board = cal.add_mutually_exclusive_group()
+    board.add_argument(
+        "--board",
+        type=_grid,
+        default=(9, 6),
+        metavar="COLSxROWS",
+        help="camera: a chessboard, counted by its inner corners (default: 9x6)",
+    )
+    board.add_argument(
+        "--charuco",
+        type=_grid,
+        default=None,
+        metavar="SQUARESXxSQUARESY",
+        help="camera: a ChArUco board instead, counted by its squares (e.g. 7x5); needs --marker-m",
+    )
+    cal.add_argument(
+        "--square-m", type=float, default=0.025, help="camera: square side (m, default: 0.025)"
+    )
+    cal.add_argument("--marker-m", type=float, default=None, help="camera: ChArUco marker side (m)")
+    cal.add_argument(
+        "--charuco-dict",
+        default="DICT_4X4_50",
+        metavar="NAME",
+        help="camera: the ChArUco board's ArUco dictionary (default: %(default)s)",
+    )
 
     sub.add_parser("doctor", parents=[common], help="check every configured device")
     return parser
@@ -96,6 +122,17 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args = build_parser().parse_args(argv)
     args.overrides = [*args.overrides, *vars(args).pop("sub_overrides", [])]
     return args
+
+
+def _grid(text: str) -> tuple[int, int]:
+    """``9x6`` → (9, 6): a board's size on the command line."""
+    try:
+        cols, rows = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected two counts like 9x6") from None
+    if cols < 2 or rows < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: each count must be at least 2")
+    return cols, rows
 
 
 def _load(args: argparse.Namespace) -> Config:
@@ -227,14 +264,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from wheelarm import calibration
 
     if args.what == "camera":
-        cols, rows = (int(v) for v in args.board.lower().split("x"))
         return asyncio.run(
             calibration.calibrate_camera_command(
-                config,
-                Path(args.config),
-                views=args.views,
-                board=(cols, rows),
-                square_m=args.square_m,
+                config, Path(args.config), views=args.views, board=_camera_board(args)
             )
         )
     if args.what == "finger":
@@ -242,6 +274,20 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
         return asyncio.run(calibrate_finger_command(config, Path(args.config)))
     return asyncio.run(calibration.calibrate_joints_command(config, Path(args.config)))
+
+
+def _camera_board(args: argparse.Namespace) -> Board:
+    from wheelarm.calibration import CharucoSpec, Chessboard
+
+    if args.charuco is None:
+        if args.marker_m is not None:
+            raise ConfigError(["--marker-m belongs to a ChArUco board: give --charuco too"])
+        cols, rows = args.board
+        return Chessboard(cols, rows, args.square_m)
+    if args.marker_m is None:
+        raise ConfigError(["--charuco needs --marker-m, the side of its markers (m)"])
+    squares_x, squares_y = args.charuco
+    return CharucoSpec(squares_x, squares_y, args.square_m, args.marker_m, args.charuco_dict)
 
 
 def cmd_doctor(args: argparse.Namespace) -> int:
