@@ -1,37 +1,70 @@
 """Write the README's GUI screenshots (docs/gui-*.png) from the real app on the simulator.
 
 Run: python tests/browser/take_screenshots.py   (needs playwright and Debian's chromium)
+
+Each shot is a fresh phone: paired, live picture, round-trip time shown. ``confirm`` taps the
+button nearest the image centre and waits for the server's snapped answer; ``task`` confirms it
+too and waits until the arm approaches the button, so the stream shows the vision's overlays and
+the planned finger path. That one runs on simulated lockstep time, which waits for the vision:
+on a busy machine the real-time simulator may not map the panel before the task's timeout.
 """
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 from app_server import REPO, AppServer
-from gui_helpers import VIEWPORTS, Phone, chromium_path, launch_args
+from gui_helpers import Phone, chromium_path, launch_args
 
 TOKEN = "screenshot-token"
 DOCS = REPO / "docs"
+PORTRAIT = {"width": 390, "height": 844}  # a common phone (CSS pixels)
+LANDSCAPE = {"width": 844, "height": 390}
+TABLET = {"width": 1024, "height": 768}
+REALTIME_SHOTS = [
+    ("gui-portrait", PORTRAIT, ""),
+    ("gui-landscape", LANDSCAPE, ""),
+    ("gui-portrait-confirm", PORTRAIT, "confirm"),
+    ("gui-tablet", TABLET, ""),
+]
+LOCKSTEP_SHOTS = [("gui-portrait-task", PORTRAIT, "task")]
+TASK_WAIT_MS = 90000
 
 
-def shoot(browser: object, app: AppServer, viewport: str, name: str, preview: bool) -> Path:
-    context = browser.new_context(  # type: ignore[attr-defined]
-        viewport=VIEWPORTS[viewport], has_touch=True, is_mobile=True, device_scale_factor=2
+def tap_central_button(phone: Phone, app: AppServer) -> None:
+    truth = app.truth()
+    seen = [b for b in truth["buttons"] if b["pixel"] is not None]
+    button = min(seen, key=lambda b: (b["pixel"][0] - 320) ** 2 + (b["pixel"][1] - 240) ** 2)
+    phone.page.touchscreen.tap(*phone.video_point(*button["pixel"], 640, 480))
+    phone.page.wait_for_function(
+        "document.getElementById('task-title').textContent === 'Press this button?'"
+    )
+
+
+def shoot(browser: Any, app: AppServer, name: str, viewport: dict[str, int], action: str) -> Path:
+    context = browser.new_context(
+        viewport=viewport, has_touch=True, is_mobile=True, device_scale_factor=2
     )
     phone = Phone(context.new_page())
     phone.page.goto(f"{app.url}/?token={TOKEN}")
     phone.wait_frames(5)
     phone.page.wait_for_function("/\\d+ ms/.test(document.getElementById('conn-text').textContent)")
-    if preview:
-        truth = app.truth()
-        seen = [b for b in truth["buttons"] if b["pixel"] is not None]
-        button = min(seen, key=lambda b: (b["pixel"][0] - 320) ** 2 + (b["pixel"][1] - 240) ** 2)
-        phone.page.touchscreen.tap(*phone.video_point(*button["pixel"], 640, 480))
-        phone.page.wait_for_selector("[data-testid=confirm]:not([disabled])")
+    if action in ("confirm", "task"):
+        tap_central_button(phone, app)
+    if action == "task":
+        phone.page.click("[data-testid=confirm]")
+        phone.wait_attr("status", "data-state", "approaching", TASK_WAIT_MS)
+        phone.page.wait_for_function(
+            "document.querySelector('[data-testid=status]').innerText.includes('Target tracked')"
+        )
     phone.wait_frames(2)
     path = DOCS / f"{name}.png"
     phone.page.screenshot(path=str(path))
+    if action == "task":
+        app.post("/api/stop")
+        app.post("/api/power", {"on": True})
     context.close()
     return path
 
@@ -44,20 +77,16 @@ def main() -> int:
         print("chromium is not installed (apt-get install chromium)", file=sys.stderr)
         return 1
     DOCS.mkdir(exist_ok=True)
-    app = AppServer(TOKEN).start()
-    try:
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=path, args=launch_args())
-            for viewport, name, preview in [
-                ("phone_portrait", "gui-portrait", False),
-                ("phone_landscape", "gui-landscape", False),
-                ("phone_portrait", "gui-portrait-confirm", True),
-                ("tablet_landscape", "gui-tablet", False),
-            ]:
-                print(shoot(browser, app, viewport, name, preview))
-            browser.close()
-    finally:
-        app.stop()
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=path, args=launch_args())
+        for overrides, shots in [((), REALTIME_SHOTS), (("sim.clock=lockstep",), LOCKSTEP_SHOTS)]:
+            app = AppServer(TOKEN, overrides).start()
+            try:
+                for name, viewport, action in shots:
+                    print(shoot(browser, app, name, viewport, action))
+            finally:
+                app.stop()
+        browser.close()
     return 0
 
 
