@@ -42,12 +42,12 @@ def numpy_mismatch(spec: importlib.machinery.ModuleSpec) -> str | None:
     return f"{built}: {NUMPY_HINT}"
 
 
-def import_failure(exc: BaseException) -> str:
+def import_failure(exc: BaseException, known_cause: str | None = None) -> str:
     """One line for a picamera2 that is there but raises on import."""
     lines = str(exc).strip().splitlines()
     first = f"{type(exc).__name__}: {lines[0]}" if lines else type(exc).__name__
     other = "check python3-picamera2 and python3-libcamera, and --system-site-packages"
-    hint = NUMPY_HINT if "numpy" in str(exc).lower() else other
+    hint = known_cause or (NUMPY_HINT if "numpy" in str(exc).lower() else other)
     return f"picamera2 cannot be imported ({first}): {hint}"
 
 
@@ -106,7 +106,7 @@ class Picamera2Camera(ThreadedCamera):
                 raise DriverUnavailableError(import_failure(exc)) from exc
             raise DriverUnavailableError(INSTALL_HINT) from exc
         except Exception as exc:  # compiled parts built for another numpy raise ValueError
-            raise DriverUnavailableError(import_failure(exc)) from exc
+            raise DriverUnavailableError(import_failure(exc, self.availability())) from exc
         try:
             camera = Picamera2(opts.camera_num)
         except (IndexError, RuntimeError) as exc:

@@ -87,3 +87,17 @@ def test_a_picamera2_beside_its_own_numpy_major_is_available(
 ) -> None:
     os_site(tmp_path, monkeypatch, numpy_version=np.__version__)
     assert Picamera2Camera.availability() is None
+
+
+async def test_the_doctor_row_names_the_error_and_the_clash_once(
+    config: Config, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from wheelarm.doctor import run_doctor
+
+    os_site(tmp_path, monkeypatch, numpy_version=OTHER_NUMPY)
+    config.drivers.camera = type(config.drivers.camera)(driver="picamera2")
+    (row,) = await run_doctor(config, kinds=("camera",))
+    assert row.status == "fail" and "\n" not in row.detail
+    assert row.detail.startswith("cannot start: picamera2 cannot be imported (ValueError: numpy")
+    assert f"built for numpy {OTHER_NUMPY}" in row.detail
+    assert row.detail.count(picamera.NUMPY_HINT) == 1
