@@ -48,3 +48,48 @@ def test_the_install_script_installs_wheelarm_with_the_constraints() -> None:
     # The script copies the whole checkout, constraints included, to $PREFIX/src.
     copy = re.search(r'^rsync (.*) "\$SRC/" "\$PREFIX/src/"$', script, re.MULTILINE)
     assert copy is not None and "deploy" not in copy.group(1)
+
+
+def pi_section() -> str:
+    readme = (ROOT / "README.md").read_text()
+    start = readme.index("## Install on a Raspberry Pi")
+    return readme[start : readme.index("\n## ", start + 1)]
+
+
+def command_lines(markdown: str) -> list[str]:
+    blocks = re.findall(r"^```\n(.*?)^```", markdown, re.MULTILINE | re.DOTALL)
+    return [line.split("  #")[0].strip() for block in blocks for line in block.splitlines()]
+
+
+def test_the_readme_runs_the_installed_wheelarm_with_the_service_stopped() -> None:
+    script = INSTALL.read_text()
+    prefix = re.search(r"^PREFIX=(\S+)$", script, re.MULTILINE)
+    assert prefix is not None
+    installed = f"{prefix.group(1)}/venv/bin/wheelarm"
+    unit = (ROOT / "deploy" / "wheelarm.service").read_text()
+    assert f"ExecStart={installed} run --config /etc/wheelarm/config.yaml" in unit
+    assert "/etc/wheelarm/config.yaml" in script and "User=wheelarm" in unit
+
+    lines = command_lines(pi_section())
+    assert "sudo deploy/install-pi.sh" in lines
+    # Outside the installed service, wheelarm runs from the venv it was put in: never bare.
+    assert not [line for line in lines if line.startswith("wheelarm ")]
+    devices = [line for line in lines if re.search(r"wheelarm (doctor|calibrate)", line)]
+    assert {line.split(" --")[0].split(f"{installed} ")[1] for line in devices} == {
+        "doctor",
+        "calibrate joints",
+        "calibrate camera",
+        "calibrate finger",
+    }
+    for line in devices:
+        assert line.startswith(f"sudo -u wheelarm {installed} "), line
+        assert "--config /etc/wheelarm/config.yaml" in line, line
+    # The service holds the camera and the serial port: stopped before, started after.
+    stop, start = (
+        lines.index("sudo systemctl stop wheelarm"),
+        lines.index("sudo systemctl start wheelarm"),
+    )
+    assert all(stop < lines.index(line) < start for line in devices)
+    for line in lines:
+        if re.search(r"pip install (?!--upgrade pip)", line):
+            assert "-c deploy/constraints-pi.txt" in line, line
