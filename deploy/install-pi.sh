@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Install wheelarm as a boot service on Raspberry Pi OS (Bookworm or later), from a checkout:
 #     sudo deploy/install-pi.sh
-# Then edit /etc/wheelarm/config.yaml, run `wheelarm doctor`, and reboot (or start the service).
+# Run again to update: the config and the token stay. Next steps: the message at the end and
+# the README's "Install on a Raspberry Pi".
 set -euo pipefail
 
 if [[ $EUID -ne 0 ]]; then
@@ -44,11 +45,14 @@ udevadm control --reload-rules && udevadm trigger --subsystem-match=usb-serial
 install -m 0644 "$SRC/deploy/wheelarm.service" /etc/systemd/system/wheelarm.service
 systemctl daemon-reload
 systemctl enable wheelarm.service
+systemctl try-restart wheelarm.service  # an update: the running service gets the new code
 
 cat <<DONE
 Installed. Next:
   1. edit /etc/wheelarm/config.yaml (serial port by id: ls /dev/serial/by-id/)
-  2. sudo -u wheelarm $PREFIX/venv/bin/wheelarm doctor --config /etc/wheelarm/config.yaml
-  3. sudo systemctl start wheelarm     (it starts by itself at every boot)
+  2. sudo systemctl stop wheelarm      (if it runs: it holds the camera and the serial port)
+  3. sudo -u wheelarm $PREFIX/venv/bin/wheelarm doctor --config /etc/wheelarm/config.yaml
+     and the calibrations (README: Install on a Raspberry Pi), the same way
+  4. sudo systemctl start wheelarm     (it starts by itself at every boot)
 The phone's pairing token: sudo cat /etc/wheelarm/env
 DONE
