@@ -173,13 +173,31 @@ def test_a_touch_over_http_presses_that_button(running_app: RunningApp) -> None:
     assert not truth["collisions"], truth["collisions"]
     assert hits[0]["peak_force_n"] < 8.0
 
+    _signal_and_expect_clean_exit(app, signal.SIGTERM)
+
+
+def _signal_and_expect_clean_exit(app: RunningApp, sig: signal.Signals) -> None:
     sent = time.monotonic()
-    app.proc.send_signal(signal.SIGTERM)
+    app.proc.send_signal(sig)
     try:
         code = app.proc.wait(timeout=EXIT_LIMIT_S)
     except subprocess.TimeoutExpired:
-        pytest.fail(f"wheelarm run still running {EXIT_LIMIT_S} s after SIGTERM:\n{app.tail()}")
+        pytest.fail(f"wheelarm run still running {EXIT_LIMIT_S} s after {sig.name}:\n{app.tail()}")
     took = time.monotonic() - sent
     assert code == 0, f"exit status {code} after {took:.1f} s:\n{app.tail()}"
     # The app logs every halt; this one is the signal handler's, before the stages stop.
     assert any("halt: signal received" in line for line in app.lines), app.tail()
+    assert any("stopping (arm halted)" in line for line in app.lines), app.tail()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signal_halts_the_arm_and_exits_cleanly(sig: signal.Signals) -> None:
+    app = RunningApp(["sim.clock=lockstep", f"sim.seed={SEED}"])
+    try:
+        deadline = time.monotonic() + FIRST_FRAME_LIMIT_S
+        while not (app.get("/api/status")["powered"] and app.get("/api/status")["motion"]):
+            assert time.monotonic() < deadline, f"the arm never reported in:\n{app.tail()}"
+            time.sleep(0.2)
+        _signal_and_expect_clean_exit(app, sig)
+    finally:
+        app.kill()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import logging
 import os
@@ -159,6 +160,12 @@ async def _serve(config: Config, host: str, port: int) -> int:
     from wheelarm.web.server import create_web_app
     from wheelarm.web.terminal_qr import render_qr
 
+    # Handlers first: a signal while the drivers start or the QR code renders must still halt
+    # the arm and stop the drivers (the default action would kill the process on the spot).
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
     app = App(config)
     web_app = create_web_app(app)
     runner = web.AppRunner(web_app, handle_signals=False, shutdown_timeout=SHUTDOWN_GRACE_S)
@@ -173,10 +180,6 @@ async def _serve(config: Config, host: str, port: int) -> int:
     qr = await asyncio.to_thread(render_qr, urls[-1])
     if qr:
         print(qr, flush=True)
-    stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        loop.add_signal_handler(sig, stop.set)
     await stop.wait()
     print("wheelarm: stopping (arm halted)", flush=True)
     app.halt("signal received")
@@ -191,7 +194,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     config = _load(args)
     host = args.host if args.host is not None else config.web.host
     port = args.port if args.port is not None else config.web.port
-    return asyncio.run(_serve(config, host, port))
+    code = asyncio.run(_serve(config, host, port))
+    # Arm halted, drivers stopped, no thread left: all that remains is the interpreter's
+    # shutdown, whose full garbage-collection passes over the heap made SIGTERM-to-exit take
+    # 0.2-0.9 s here and up to 2.3 s on a busy host. Frozen objects are skipped by those passes
+    # (the memory goes back with the process); atexit handlers and stream flushing still run.
+    gc.freeze()
+    return code
 
 
 def cmd_drivers(args: argparse.Namespace) -> int:
