@@ -11,6 +11,7 @@ camera-to-finger calibration error.
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ from wheelarm_sim.drivers import SimArm
 from wheelarm_sim.world import SimWorld
 
 from wheelarm.clock import LockstepClock
-from wheelarm.config import Config, load_config
+from wheelarm.config import Config, ControlConfig, load_config
 from wheelarm.control.loop import ControlLoop, ControlStatus
 from wheelarm.control.pbvs import TargetCam
 from wheelarm.drivers import DriverContext, NoOptions
@@ -31,6 +32,10 @@ from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
 
 CONFIG = Path(__file__).resolve().parents[2] / "config.yaml"
+START_WINDOW_S = 0.5  # "at start": this long from the first PBVS command (s)
+# The true finger trails the commanded ramp (servo lag, backlash take-up), then catches up, so
+# one cycle of the true speed can change a little more than the commanded step (seen: 1.02x).
+START_TOLERANCE = 1.5
 
 
 @dataclass
@@ -168,17 +173,54 @@ async def approach(
         feed.close()
 
 
+def start_steps(rig: SimRig) -> tuple[np.ndarray, float]:
+    """Per-cycle change of the true finger velocity from the first real PBVS cycle on (m/s),
+    and the largest change the continuous start allows (m/s per cycle).
+
+    The first real cycle is the first one that servoed on a target (a cycle in PBVS mode before
+    any target is a stale-command halt). The first step is measured against the cycle before,
+    so a jump from rest on the first command counts. The bound: the law asks for
+    kp·‖e₀‖ (e₀ the error at the first cycle) and the continuous start releases the fraction
+    1 − exp(−r·dt) of the mismatch per cycle. r is the documented default start_blend_rate, not
+    the configured one, so that configuring the start away (a huge rate) fails the check.
+    """
+    period = 1.0 / rig.config.control.rate_hz
+    first = next(
+        i
+        for i, s in enumerate(rig.samples)
+        if s.status.mode == "pbvs" and s.status.distance_m is not None
+    )
+    assert first >= 2, "the run must start at rest, before the PBVS command"
+    fingers = np.array([s.finger_m for s in rig.samples[first - 2 :]])
+    velocity = np.diff(fingers, axis=0) / period
+    steps = np.linalg.norm(np.diff(velocity, axis=0), axis=1)
+    e0 = rig.samples[first].status.distance_m
+    assert e0 is not None
+    rate = ControlConfig.model_fields["start_blend_rate"].default
+    bound = START_TOLERANCE * rig.config.control.kp * e0 * (1.0 - math.exp(-rate * period))
+    return steps[: round(START_WINDOW_S / period)], bound
+
+
 @pytest.mark.slow
 async def test_pbvs_in_the_simulator_reaches_random_buttons(
     workspace: Any, record_property: Any
 ) -> None:
+    """PBVS from random start poses to random reachable buttons, targets from ground truth.
+
+    "Perfect" targets are where the *nominal* camera on the *true* finger would see the button
+    (see the module docstring): the control layer cannot see the hand-eye (camera mount) error,
+    so the 2 mm is the control accuracy alone; the vision and the finger calibration carry the
+    rest (the bench task measures the whole chain). With the default joint acceleration limits
+    the acceleration limit, not the continuous start, is what bounds the first cycles; the next
+    test shows the continuous start on its own.
+    """
     rng = np.random.default_rng(11)
     worst = {
         "error_m": 0.0,
         "axis_deg": 0.0,
         "tip_speed_mps": 0.0,
-        "first_speed_mps": 0.0,
-        "max_dv_mps_per_cycle": 0.0,
+        "start_dv_mps_per_cycle": 0.0,
+        "start_dv_over_bound": 0.0,
         "time_s": 0.0,
         "min_margin_room_rad": np.inf,
     }
@@ -207,10 +249,12 @@ async def test_pbvs_in_the_simulator_reaches_random_buttons(
                 worst["error_m"] = max(worst["error_m"], error)
                 worst["axis_deg"] = max(worst["axis_deg"], axis)
                 worst["tip_speed_mps"] = max(worst["tip_speed_mps"], float(speeds.max()))
-                worst["first_speed_mps"] = max(worst["first_speed_mps"], float(speeds[:2].max()))
-                worst["max_dv_mps_per_cycle"] = max(
-                    worst["max_dv_mps_per_cycle"],
-                    float(np.linalg.norm(np.diff(velocity, axis=0), axis=1).max()),
+                steps, bound = start_steps(rig)
+                worst["start_dv_mps_per_cycle"] = max(
+                    worst["start_dv_mps_per_cycle"], float(steps.max())
+                )
+                worst["start_dv_over_bound"] = max(
+                    worst["start_dv_over_bound"], float(steps.max()) / bound
                 )
                 worst["time_s"] = max(worst["time_s"], elapsed)
                 worst["min_margin_room_rad"] = min(worst["min_margin_room_rad"], float(room.min()))
@@ -219,8 +263,35 @@ async def test_pbvs_in_the_simulator_reaches_random_buttons(
     record_property("pbvs_sim_worst", worst)
     assert worst["error_m"] < 0.002
     assert worst["tip_speed_mps"] <= probe.robot.max_tip_speed_mps
-    assert worst["first_speed_mps"] < 0.01  # no velocity jump when servoing begins
+    assert worst["start_dv_over_bound"] <= 1.0  # no velocity jump when servoing begins
     assert worst["min_margin_room_rad"] > -0.003  # within backlash + one encoder step
+
+
+async def test_continuous_start_ramps_the_finger_speed_up_without_a_jump(workspace: Any) -> None:
+    """With the joint acceleration limits lifted, only the continuous start stands between a
+    finger at rest and the full speed the law asks for (0.225 m/s within a cycle or two); the
+    true finger's per-cycle speed change must stay within what the start allows."""
+    rng = np.random.default_rng(5)
+    n_joints = len(load_config(CONFIG).robot.joints)
+    unlimited = [f"robot.joints.{i}.max_accel=1000" for i in range(n_joints)]
+    ratios = []
+    for seed in (1, 2, 3):
+        probe = load_config(CONFIG, ["sim.clock=lockstep", f"sim.seed={seed}"])
+        async with sim_loop(seed, workspace.start_pose(rng), *unlimited) as rig:
+            buttons = reachable_buttons(rig.world, probe, workspace)
+            center, _ = buttons[rng.integers(len(buttons))]
+            feed = TruthFeed(rig, center, rig.world.scene.normal_base, true_camera=False)
+            rig.loop.approach()
+            try:
+                await rig.clock.advance(START_WINDOW_S + 0.2)
+            finally:
+                feed.close()
+            steps, bound = start_steps(rig)
+            assert len(steps) == round(START_WINDOW_S * rig.config.control.rate_hz)
+            assert steps.max() > 0.2 * bound  # it did start moving
+            ratios.append(float(steps.max()) / bound)
+    print(f"\ncontinuous start: largest speed step / allowed, per run: {np.round(ratios, 2)}")
+    assert max(ratios) <= 1.0
 
 
 async def test_pbvs_through_the_true_camera_leaves_only_the_hand_eye_error(workspace: Any) -> None:
