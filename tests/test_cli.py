@@ -14,6 +14,11 @@ ROOT = Path(__file__).resolve().parent.parent
 SEVERAL = ROOT / "tests" / "configs" / "several_errors.yaml"
 
 
+@pytest.fixture(autouse=True)
+def _scoped_environment(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # main() sets it; keep it to each test
+
+
 @pytest.mark.parametrize(
     "argv",
     [["--config", str(SEVERAL), "doctor"], ["doctor", "--config", str(SEVERAL)]],
