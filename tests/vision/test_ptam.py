@@ -36,7 +36,8 @@ class InlineExecutor(Executor):
 
 
 class GatedExecutor(ThreadPoolExecutor):
-    """A real pool whose jobs wait for ``release``: a mapper that is arbitrarily slow."""
+    """A real pool whose keyframe jobs wait for ``release``: a mapper that is arbitrarily slow
+    (the map's initialisation, which also runs in the pool, goes through)."""
 
     def __init__(self) -> None:
         super().__init__(1)
@@ -45,6 +46,9 @@ class GatedExecutor(ThreadPoolExecutor):
         self.started = 0
 
     def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        if getattr(fn, "__name__", "") == "attempt":
+            return super().submit(fn, *args, **kwargs)
+
         def gated() -> Any:
             self.started += 1
             self.entered.set()
@@ -290,6 +294,52 @@ def test_the_tracker_never_waits_for_the_mapper(scenes: dict[int, PlanarScene]) 
             pool.release.set()
             assert ptam.wait_mapper_idle(timeout_s=60.0)
             assert ptam.keyframe_count == 3
+    finally:
+        pool.release.set()
+        pool.shutdown()
+
+
+class InitGate(ThreadPoolExecutor):
+    """A real pool whose initialisation attempts wait for ``release``."""
+
+    def __init__(self) -> None:
+        super().__init__(1)
+        self.release = threading.Event()
+        self.entered = threading.Event()
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        if getattr(fn, "__name__", "") != "attempt":
+            return super().submit(fn, *args, **kwargs)
+
+        def gated() -> Any:
+            self.entered.set()
+            self.release.wait()
+            return fn(*args, **kwargs)
+
+        return super().submit(gated)
+
+
+def test_initialisation_runs_beside_the_tracker(scenes: dict[int, PlanarScene]) -> None:
+    """The two-view attempt runs in the mapper's pool: frames keep coming back while it runs,
+    and the map (of an earlier frame) is taken up by a later frame, which it tracks."""
+    pool = InitGate()
+    try:
+        with Ptam(CAMERA, vision(), pool) as ptam:
+            waiting = []
+            result = None
+            for i, pose, image in frames(scenes[0], wander, INIT_FRAMES + 40, 0):
+                result = ptam.track(image, i / 30.0, pose)
+                if result.initialised:
+                    break
+                if pool.entered.is_set():
+                    waiting.append(i)
+                    if len(waiting) == 5:
+                        pool.release.set()
+            assert result is not None and result.initialised, "never initialised"
+            assert len(waiting) >= 5, "the attempt ran on the frame's path"
+            assert result.quality == Quality.GOOD and result.pose_cw is not None
+            # Tracked on this frame, not the attempt's: it measured map points here.
+            assert result.found >= 40 and result.attempted >= result.found
     finally:
         pool.release.set()
         pool.shutdown()

@@ -43,6 +43,24 @@ class InitialMap:
 
 
 @dataclass(frozen=True)
+class InitAttempt:
+    """Everything one initialisation attempt needs, copied out of the per-frame state."""
+
+    px0: np.ndarray  # (N, 2) ideal pixels of the tracked corners in the reference frame
+    px1: np.ndarray  # (N, 2) and in this frame
+    rel: np.ndarray | None  # reference camera → this camera from the arm (metric), if known
+    image0: np.ndarray
+    image1: np.ndarray
+    stamp0_s: float
+    stamp1_s: float
+    prior0: np.ndarray | None
+    prior1: np.ndarray | None
+    tracked: int
+    started: int
+    disparity_px: float
+
+
+@dataclass(frozen=True)
 class InitStatus:
     """Progress of the initialisation, for logs and the GUI."""
 
@@ -62,7 +80,13 @@ class _Candidate:
 
 
 class Initializer:
-    """Feeds frames until two views give an acceptable map (``feed`` then returns it)."""
+    """Feeds frames until two views give an acceptable map.
+
+    ``feed`` is the per-frame part (corner tracking, a few ms): it returns an `InitAttempt`
+    once the motion is large enough; ``attempt`` (homography, decomposition, triangulation,
+    two-view bundle adjustment) turns it into a map or None and may run in another thread.
+    ``step`` does both in one call.
+    """
 
     def __init__(self, camera: PinholeCamera, cfg: PtamConfig) -> None:
         self.camera = camera
@@ -93,10 +117,17 @@ class Initializer:
         self._ref_prior = None if prior is None else prior.copy()
         self.status = InitStatus(len(pts), len(pts), 0.0, "reference frame taken; move the camera")
 
-    def feed(
+    def step(
         self, gray: np.ndarray, stamp_s: float, prior: np.ndarray | None = None
     ) -> InitialMap | None:
-        """Track the reference corners into ``gray``; return the map once every gate passes.
+        """``feed`` and, when it gives one, ``attempt`` in this thread."""
+        pending = self.feed(gray, stamp_s, prior)
+        return None if pending is None else self.attempt(pending)
+
+    def feed(
+        self, gray: np.ndarray, stamp_s: float, prior: np.ndarray | None = None
+    ) -> InitAttempt | None:
+        """Track the reference corners into ``gray``; an attempt once the motion is enough.
 
         ``prior`` is the camera-to-base pose from forward kinematics (metric) at ``stamp_s``.
         """
@@ -136,8 +167,25 @@ class Initializer:
         self.status = InitStatus(len(px1), started, disparity, "tracking; move the camera")
         if disparity < self.cfg.init_min_disparity_px:
             return None
-        result, message = self._attempt(px0, px1, rel)
-        self.status = InitStatus(len(px1), started, disparity, message)
+        return InitAttempt(
+            px0=px0,
+            px1=px1,
+            rel=rel,
+            image0=self._ref,
+            image1=self._prev,
+            stamp0_s=self._ref_stamp,
+            stamp1_s=stamp_s,
+            prior0=self._ref_prior,
+            prior1=None if prior is None else prior.copy(),
+            tracked=len(px1),
+            started=started,
+            disparity_px=disparity,
+        )
+
+    def attempt(self, pending: InitAttempt) -> InitialMap | None:
+        """The first map from ``pending`` once every gate passes (the reason in ``status``)."""
+        result, message = self._attempt(pending.px0, pending.px1, pending.rel)
+        self.status = InitStatus(pending.tracked, pending.started, pending.disparity_px, message)
         if result is None:
             return None
         return InitialMap(
@@ -145,12 +193,12 @@ class Initializer:
             points=result[1],
             px0=result[2],
             px1=result[3],
-            image0=self._ref,
-            image1=gray.copy(),
-            stamp0_s=self._ref_stamp,
-            stamp1_s=stamp_s,
-            prior0=self._ref_prior,
-            prior1=None if prior is None else prior.copy(),
+            image0=pending.image0,
+            image1=pending.image1,
+            stamp0_s=pending.stamp0_s,
+            stamp1_s=pending.stamp1_s,
+            prior0=pending.prior0,
+            prior1=pending.prior1,
             units_per_m=result[4],
             rms_px=result[5],
             parallax_deg=result[6],

@@ -10,14 +10,17 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from concurrent.futures import wait as wait_futures
 from dataclasses import dataclass, replace
+from typing import Any, TypeVar
 
 from wheelarm.vision.ptam.map import MapStore
 from wheelarm.vision.ptam.mapmaker import KeyFrameCandidate, MapMaker
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 
 @dataclass
@@ -39,7 +42,7 @@ class Mapper:
         self._own_executor = executor is None
         self._executor = executor or ThreadPoolExecutor(1, thread_name_prefix="ptam-mapper")
         self._lock = threading.Lock()
-        self._futures: list[Future[None]] = []
+        self._futures: list[Future[Any]] = []
         self._job = 0
         self._phase = "idle"
         self._abort = threading.Event()
@@ -71,6 +74,14 @@ class Mapper:
         with self._lock:
             self._futures = [f for f in self._futures if not f.done()] + [future]
         return True
+
+    def run(self, fn: Callable[..., T], *args: object) -> Future[T]:
+        """Run other mapping work (the map's initialisation) in the mapper's pool; ``close``
+        and ``wait_idle`` wait for it like for keyframes."""
+        future = self._executor.submit(fn, *args)
+        with self._lock:
+            self._futures = [f for f in self._futures if not f.done()] + [future]
+        return future
 
     def _run(self, cand: KeyFrameCandidate, job: int, previous: list[Future[None]]) -> None:
         wait_futures(previous)

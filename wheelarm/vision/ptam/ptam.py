@@ -16,9 +16,10 @@ Threading:
 
 from __future__ import annotations
 
+import logging
 import threading
-from concurrent.futures import Executor
-from dataclasses import dataclass, field
+from concurrent.futures import Executor, Future
+from dataclasses import dataclass, field, replace
 from types import TracebackType
 
 import numpy as np
@@ -26,7 +27,7 @@ import numpy as np
 from wheelarm.config import CameraModelConfig, VisionConfig
 from wheelarm.geometry import invert, se3_exp
 from wheelarm.vision.ptam.camera import PinholeCamera
-from wheelarm.vision.ptam.initializer import Initializer
+from wheelarm.vision.ptam.initializer import Initializer, InitialMap
 from wheelarm.vision.ptam.lie import camera_centre, se3_log
 from wheelarm.vision.ptam.map import MapSnapshot, MapStore, similarity_pose_cw
 from wheelarm.vision.ptam.mapmaker import KeyFrameCandidate, MapMaker, initial_snapshot
@@ -35,6 +36,8 @@ from wheelarm.vision.ptam.relocaliser import Relocaliser
 from wheelarm.vision.ptam.tracker import Quality, Tracker, TrackOutcome
 
 __all__ = ["Ptam", "Quality", "TrackResult"]
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,6 +110,8 @@ class Ptam:
         self._clear_tracking()
 
     def _clear_tracking(self) -> None:
+        # The initialisation attempt in the mapper's pool (its result is dropped on reset).
+        self._init_future: Future[InitialMap | None] | None = None
         self._pose: np.ndarray | None = None
         self._last_stamp: float | None = None
         self._velocity = np.zeros(6)  # twist per second, camera frame
@@ -143,7 +148,14 @@ class Ptam:
     def _initialise(
         self, gray: np.ndarray, stamp_s: float, prior: np.ndarray | None
     ) -> TrackResult:
-        init = self._initializer.feed(gray, stamp_s, prior)
+        """Follow the corners in this frame; the two-view attempt (tens of ms) runs in the
+        mapper's pool, never on the frame's path, and its map is taken up by a later frame."""
+        init = self._take_initial_map()
+        if init is None:
+            pending = self._initializer.feed(gray, stamp_s, prior)
+            if pending is not None and self._init_future is None:
+                self._init_future = self._mapper.run(self._initializer.attempt, pending)
+                init = self._take_initial_map()  # an inline executor has finished already
         status = self._initializer.status
         if init is None:
             return TrackResult(
@@ -159,12 +171,17 @@ class Ptam:
         snap = initial_snapshot(init, self.camera)
         self._store.install(snap)
         self._pose = init.pose1_cw.copy()
-        self._last_stamp = stamp_s
-        self._anchor = _Anchor(self._pose, prior, stamp_s)
+        self._last_stamp = init.stamp1_s
+        self._anchor = _Anchor(self._pose, init.prior1, init.stamp1_s)
         self._quality = Quality.GOOD
         self._good_streak = 1
         self._frames_since_kf = 0
         n = snap.n_points
+        message = f"initialised: {n} points, {init.parallax_deg:.1f}° parallax"
+        if init.stamp1_s != stamp_s:
+            # The map is of an earlier frame: this one is tracked against it.
+            tracked = self._track(snap, gray, stamp_s, prior)
+            return replace(tracked, initialised=True, message=message)
         return TrackResult(
             stamp_s,
             Quality.GOOD,
@@ -175,10 +192,23 @@ class Ptam:
             n,
             found_px=self.camera.raw_from_ideal(init.px1),
             initialised=True,
-            message=f"initialised: {n} points, {init.parallax_deg:.1f}° parallax",
+            message=message,
             snapshot=self._store.current(),
             good_streak=1,
         )
+
+    def _take_initial_map(self) -> InitialMap | None:
+        """The finished initialisation attempt's map (None while running or after a failed
+        one, which lets the next frame with enough motion try again)."""
+        future = self._init_future
+        if future is None or not future.done():
+            return None
+        self._init_future = None
+        try:
+            return future.result()
+        except Exception:  # the tracker must keep going; the next frame tries again
+            log.exception("map initialisation failed")
+            return None
 
     def _predict(self, stamp_s: float, prior: np.ndarray | None, snap: MapSnapshot) -> np.ndarray:
         anchor = self._anchor
