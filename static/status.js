@@ -23,6 +23,15 @@ const MAP_WORDS = {
   lost: "lost",
 };
 
+// The motion layer's verdict on its last cycle (/api/status motion.motion); "ok" and
+// "stale_command" (the normal rest after a jog) say nothing.
+const MOTION_WORDS = {
+  decelerate_singularity: "Arm nearly stretched out: slowing down",
+  halt_singularity: "Arm stretched out: it will not go further that way — move back",
+  joint_bound: "A joint is at its limit: move another way",
+  unpowered: "Arm is off (power)",
+};
+
 const SONAR_WORDS = {
   no_echo: "Distance sensor: no echo",
   out_of_range: "Distance sensor: out of range",
@@ -43,10 +52,21 @@ export function headline(status) {
     else text = `Gave up on the press${last.reason ? `: ${last.reason}` : ""}.`;
   }
   if (status.state === "fault" && status.fault) text = `Problem: ${status.fault}. The arm is halted.`;
-  if (status.powered === false && !TASK_STATES.has(status.state) && status.state !== "fault") {
-    text = "The arm is off: tap “Arm” to switch it on.";
-  }
+  // While jogging, what limits the motion is the news: "Moving the camera" would be false.
+  const motion = motionWords(status);
+  if (status.state === "jogging" && motion) text = `${motion}.`;
+  if (saysPowerOff(status)) text = "The arm is off: tap “Arm” to switch it on.";
   return text;
+}
+
+function saysPowerOff(status) {
+  return status.powered === false && !TASK_STATES.has(status.state) && status.state !== "fault";
+}
+
+/** Why the arm moves slower or not at all, from the motion layer's last cycle; else null. */
+export function motionWords(status) {
+  const verdict = status.motion?.motion;
+  return typeof verdict === "string" ? (MOTION_WORDS[verdict] ?? null) : null;
 }
 
 /** Distance from the camera to the target, else the sonar range; null when neither is known. */
@@ -59,6 +79,9 @@ export function distanceM(status) {
 /** Short facts for the second status line, each one readable alone. */
 export function details(status) {
   const out = [];
+  const motion = motionWords(status);
+  const inHeadline = status.state === "jogging" || saysPowerOff(status);
+  if (motion && !inHeadline) out.push(motion);
   const target = distanceM(status);
   if (target !== null) out.push(`Target ${cm(target)} away`);
   else if (typeof status.range_m === "number") out.push(`Wall ${cm(status.range_m)} away`);

@@ -37,6 +37,9 @@ class DoubleState:
     camera_m: list[float] | None = None
     scale_samples: int = 9
     scale_converged: bool = True
+    # The motion layer's last cycle (/api/status motion.motion); None: no cycle yet (null).
+    motion: str | None = "ok"
+    motion_mode: str = "hold"
     buttons_px: list[tuple[float, float]] = field(
         default_factory=lambda: [(160.0, 120.0), (320.0, 240.0), (480.0, 360.0)]
     )
@@ -164,9 +167,24 @@ class ProtocolDouble:
             "range_status": s.range_status,
             "contact": {"force": 0.0, "force_n": 0.0, "contact": False},
             "fault": s.fault,
+            "motion": self._motion(),
             "last_task": s.last_task,
             "frame_seq": s.seq,
             "controller_id": s.controller_id,
+        }
+
+    def _motion(self) -> dict[str, Any] | None:
+        s = self.s
+        if s.motion is None:
+            return None
+        halted = s.motion in ("halt_singularity", "stale_command", "unpowered")
+        return {
+            "mode": s.motion_mode,
+            "motion": s.motion,
+            "limited_by": {
+                "decelerate_singularity": "singularity",
+                "joint_bound": "joint_margin",
+            }.get(s.motion, "halt" if halted else "none"),
         }
 
     async def _status_route(self, request: web.Request) -> web.Response:

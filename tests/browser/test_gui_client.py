@@ -571,6 +571,50 @@ def test_scale_is_measuring_until_the_server_says_converged(
     )
 
 
+def _status_text(phone: Phone, fragment: str) -> str:
+    """Wait until the status line contains ``fragment``; returns its main line."""
+    phone.page.wait_for_function(
+        "f => document.querySelector('[data-testid=status]').innerText.includes(f)", arg=fragment
+    )
+    return phone.page.inner_text("#status-main")
+
+
+def test_status_line_says_why_a_jog_slows_or_stops(phone: Phone, double: ProtocolDouble) -> None:
+    double.s.state, double.s.motion_mode, double.s.motion = "jogging", "jog", "ok"
+    assert _status_text(phone, "Moving the camera") == "Moving the camera."
+    double.s.motion = "decelerate_singularity"
+    assert _status_text(phone, "slowing down") == "Arm nearly stretched out: slowing down."
+    double.s.motion = "halt_singularity"
+    main = _status_text(phone, "will not go further")
+    assert main == "Arm stretched out: it will not go further that way — move back."
+    double.s.motion = "joint_bound"
+    assert _status_text(phone, "joint is at its limit").startswith("A joint is at its limit")
+    # Released: the deadman's stale command is the normal rest, nothing to explain.
+    double.s.state, double.s.motion = "idle", "stale_command"
+    assert _status_text(phone, "Ready") == "Ready: tap the button to press."
+    text = phone.page.inner_text("[data-testid=status]")
+    assert "limit" not in text and "stretched" not in text and "Arm is off" not in text
+
+
+def test_motion_limits_during_a_press_and_power_loss_are_said_once(
+    phone: Phone, double: ProtocolDouble
+) -> None:
+    double.s.state, double.s.motion_mode = "approaching", "pbvs"
+    double.s.motion = "decelerate_singularity"
+    # The task keeps the headline; why it slows is a fact beside it.
+    assert _status_text(phone, "slowing down") == "Moving to the button…"
+    double.s.motion = "unpowered"
+    _status_text(phone, "Arm is off (power)")
+    # Off at rest: the headline says so already, no second "off" beside it.
+    double.s.state, double.s.powered, double.s.motion_mode = "idle", False, "hold"
+    main = _status_text(phone, "tap “Arm” to switch it on")
+    assert "Arm is off (power)" not in phone.page.inner_text("[data-testid=status]"), main
+    # Before the control loop's first cycle motion is null: no words, no script error.
+    double.s.powered, double.s.motion = True, None
+    assert _status_text(phone, "Ready") == "Ready: tap the button to press."
+    assert phone.js_errors == []
+
+
 def _center(phone: Phone, testid: str) -> tuple[float, float]:
     box = phone.page.locator(f"[data-testid={testid}]").bounding_box()
     assert box is not None

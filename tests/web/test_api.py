@@ -40,8 +40,18 @@ STATUS_FIELDS = {
     "range_m",
     "contact",
     "fault",
+    "motion",
     "last_task",
     "frame_seq",
+}
+# /api/status motion.motion: the motion layer's verdict on its last cycle (servo.MotionStatus).
+MOTION_VERDICTS = {
+    "ok",
+    "decelerate_singularity",
+    "halt_singularity",
+    "joint_bound",
+    "stale_command",
+    "unpowered",
 }
 
 
@@ -56,6 +66,7 @@ async def test_status_has_the_contract_fields(harness: Harness) -> None:
     # The GUI says "Scale sure" only on this flag (vision.scale_min_samples readings).
     assert status["scale"]["converged"] is False
     assert set(status["contact"]) >= {"force", "contact"}
+    assert status["motion"]["motion"] in MOTION_VERDICTS
     assert status["frame_seq"] is not None
     assert 0.1 < status["range_m"] < 1.0  # the sim panel stands tens of cm ahead
 
@@ -227,6 +238,64 @@ async def test_jog_moves_the_camera_that_way_and_the_deadman_stops_it(harness: H
     later_q = np.asarray((await harness.get_json("/api/sim/truth"))["joints_rad"])
     assert np.abs(later_q - stopped_q).max() < 1e-3
     assert (await harness.get_json("/api/status"))["state"] == "idle"
+
+
+async def test_jogging_into_the_stretched_out_arm_slows_halts_and_says_so(
+    aiohttp_client: Callable[..., Awaitable[TestClient]],
+) -> None:
+    # A faster jog reaches the stretched-out arm (~0.45 m straight up) in ~3 s of sim time.
+    overrides = ["sim.clock=lockstep", "sim.seed=3", "control.jog_linear_speed_mps=0.2"]
+    config = load_config(ROOT / "config.yaml", overrides)
+    clock = LockstepClock()
+    app = App(config, clock=clock, token=TOKEN)
+    h = Harness(app, await aiohttp_client(create_web_app(app)), clock)
+    await clock.advance(0.2)
+    period_s = 1.0 / config.control.rate_hz
+    up = {"linear": [0.0, -1.0, 0.0], "angular": [0, 0, 0]}  # camera -y: up in the image
+    verdicts: list[str] = []
+    status: dict[str, Any] = {}
+    for cycle in range(500):  # 10 s of simulated time at most
+        if cycle % 5 == 0:  # 10 Hz, as the GUI streams while the stick is held
+            assert (await h.post("/api/jog", up)).status == 200
+        await clock.advance(period_s)
+        status = await h.get_json("/api/status")
+        verdict = status["motion"]["motion"]
+        if not verdicts or verdicts[-1] != verdict:
+            verdicts.append(verdict)
+        if verdict == "halt_singularity":
+            break
+    assert verdicts[0] == "ok" and verdicts[-1] == "halt_singularity", verdicts
+    assert "decelerate_singularity" in verdicts and "joint_bound" not in verdicts, verdicts
+    assert status["state"] == "jogging"  # halted while the stick is still held
+    assert status["motion"]["condition"] >= config.control.singularity_halt
+    assert abs(status["joints_rad"][2]) < 0.4  # the elbow nearly straight: stretched out
+
+    # Pushing on does not move it further; the verdict stays.
+    held = camera_position(await h.get_json("/api/sim/truth"))
+    for _ in range(5):
+        assert (await h.post("/api/jog", up)).status == 200
+        await clock.advance(0.1)
+        assert (await h.get_json("/api/status"))["motion"]["motion"] == "halt_singularity"
+    assert np.linalg.norm(camera_position(await h.get_json("/api/sim/truth")) - held) < 1e-3
+
+    # Back down (away from the singularity) moves again, unhindered.
+    down = {"linear": [0.0, 1.0, 0.0], "angular": [0, 0, 0]}
+    for _ in range(5):
+        assert (await h.post("/api/jog", down)).status == 200
+        await clock.advance(0.1)
+    status = await h.get_json("/api/status")
+    assert status["motion"]["motion"] == "ok", status["motion"]
+    lowered_m = held[2] - camera_position(await h.get_json("/api/sim/truth"))[2]
+    assert lowered_m > 0.01, f"the camera went down only {lowered_m * 1000:.1f} mm"
+
+    # Released: after the deadman the stale command is the normal rest.
+    await clock.advance(config.control.jog_timeout_s + 2 * period_s)
+    status = await h.get_json("/api/status")
+    assert status["state"] == "idle" and status["motion"]["motion"] == "stale_command"
+
+
+def camera_position(truth: dict[str, Any]) -> np.ndarray:
+    return np.asarray(truth["camera_pose_base"], dtype=float)[:3, 3]
 
 
 async def test_a_zero_jog_after_stop_does_not_leave_stopped(harness: Harness) -> None:
