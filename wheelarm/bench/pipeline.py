@@ -9,6 +9,7 @@ import threading
 import time
 from collections import defaultdict
 from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -56,12 +57,13 @@ class TimingClock(LockstepClock):
     """Lockstep clock whose blocking jobs run one at a time and are timed by function name.
 
     One job at a time is what one core gives: the stage timings add up to the frame's cost.
-    ``cpu_*`` hold the same for the CPU time of the job's thread, which other processes on the
-    machine (and the mapper thread) do not inflate.
+    With ``stage_cpu`` every job runs on that CPU. ``cpu_*`` hold the same for the CPU time of
+    the job's thread, which other processes on the machine do not inflate.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, stage_cpu: int | None = None) -> None:
         super().__init__()
+        self._stage_cpu = stage_cpu
         self.timings: dict[str, list[float]] = defaultdict(list)
         self.by_frame: dict[str, list[tuple[int, float]]] = defaultdict(list)
         self.cpu_timings: dict[str, list[float]] = defaultdict(list)
@@ -75,6 +77,8 @@ class TimingClock(LockstepClock):
 
         def timed() -> T:
             with self._one_core:
+                if self._stage_cpu is not None:
+                    os.sched_setaffinity(0, {self._stage_cpu})  # this thread only (Linux)
                 start, start_cpu = time.perf_counter(), time.thread_time()
                 try:
                     return fn(*args)
@@ -90,19 +94,35 @@ class TimingClock(LockstepClock):
         return await super().run_blocking(timed)
 
 
+@dataclass(frozen=True)
+class Cores:
+    """Where the benchmark runs: the vision stages on ``stage``, the rest on ``other``."""
+
+    stage: int | None
+    other: int | None
+
+
 @contextmanager
-def one_core() -> Iterator[int | None]:
-    """Pin the process to one CPU and OpenCV to one thread (restored afterwards)."""
+def one_core() -> Iterator[Cores]:
+    """OpenCV on one thread; the vision stages get one CPU of their own and everything else
+    (the event loop, the mapper's pool) another, as PTAM's tracking and mapping threads do on
+    a 2-core machine (restored afterwards). With one CPU both share it.
+
+    The process is pinned to the other CPU, so threads started inside inherit it; stage jobs
+    move their thread to the stage CPU (`TimingClock`).
+    """
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     previous: set[int] | None = None
-    cpu: int | None = None
+    cores = Cores(None, None)
     if hasattr(os, "sched_getaffinity"):
         previous = os.sched_getaffinity(0)
-        cpu = min(previous)
-        os.sched_setaffinity(0, {cpu})
+        ordered = sorted(previous)
+        other = ordered[1] if len(ordered) > 1 else ordered[0]
+        cores = Cores(stage=ordered[0], other=other)
+        os.sched_setaffinity(0, {other})
     try:
-        yield cpu
+        yield cores
     finally:
         cv2.setNumThreads(threads)
         if previous is not None:
@@ -128,10 +148,11 @@ def run_pipeline_bench(config: Config, frames: int = 0) -> dict[str, Any]:
     recording = asyncio.run(record(config))
     if frames:
         recording.frames = recording.frames[:frames]
-    with one_core() as cpu:
-        result = asyncio.run(replay(config, recording))
-        full_frame_s, full_frame_cpu_s = _full_frame_times(config, recording)
-    result["cpu"] = cpu
+    with one_core() as cores:
+        result = asyncio.run(replay(config, recording, stage_cpu=cores.stage))
+        full_frame_s, full_frame_cpu_s = _full_frame_times(config, recording, cores.stage)
+    result["cpu"] = cores.stage
+    result["other_cpu"] = cores.other
     others_s = result.pop("other_stages_s")
     cpu_result = result["cpu_time"]
     cpu_others_s = cpu_result.pop("other_stages_s")
@@ -233,14 +254,16 @@ async def record(config: Config) -> Recording:
     return rec
 
 
-async def replay(config: Config, rec: Recording, paced: bool = True) -> dict[str, Any]:
+async def replay(
+    config: Config, rec: Recording, paced: bool = True, stage_cpu: int | None = None
+) -> dict[str, Any]:
     """Feed the recording through a VisionPipeline in lockstep, timing every stage body.
 
     ``paced``: frames are published no faster than the camera took them (wall clock), as a
     camera delivers them, so the mapper gets the time between frames it would get on the
     robot; a frame whose stages take longer only delays the next one (none is dropped).
     """
-    clock = TimingClock()
+    clock = TimingClock(stage_cpu)
     frames: Topic[Frame] = Topic("frames")
     ranges: Topic[RangeReading] = Topic("ranges")
     joints: Topic[JointState] = Topic("joints")
@@ -327,7 +350,9 @@ def full_frame_times(config: Config, rec: Recording) -> list[float]:
     return _full_frame_times(config, rec)[0]
 
 
-def _full_frame_times(config: Config, rec: Recording) -> tuple[list[float], list[float]]:
+def _full_frame_times(
+    config: Config, rec: Recording, stage_cpu: int | None = None
+) -> tuple[list[float], list[float]]:
     """Seconds per frame of the paper's literal tracker: SIFT over the whole frame and FLANN
     against the template, every frame, on the same frames (wall clock, thread CPU time).
 
@@ -345,10 +370,20 @@ def _full_frame_times(config: Config, rec: Recording) -> tuple[list[float], list
     except ValueError:
         return [], []
     times, cpu_times = [], []
-    for frame in rec.frames[1:]:
-        gray = to_gray(frame.image)
-        start, start_cpu = time.perf_counter(), time.thread_time()
-        tracker.redetect(gray)
-        times.append(time.perf_counter() - start)
-        cpu_times.append(time.thread_time() - start_cpu)
+    # On the stages' CPU, in a thread of its own (pinning the caller would outlive the bench).
+    with ThreadPoolExecutor(1) as pool:
+        if stage_cpu is not None:
+            pool.submit(os.sched_setaffinity, 0, {stage_cpu}).result()
+        for frame in rec.frames[1:]:
+            gray = to_gray(frame.image)
+            elapsed, cpu = pool.submit(_timed, tracker.redetect, gray).result()
+            times.append(elapsed)
+            cpu_times.append(cpu)
     return times, cpu_times
+
+
+def _timed(fn: Callable[..., Any], *args: object) -> tuple[float, float]:
+    """(wall, thread CPU) seconds of one call."""
+    start, start_cpu = time.perf_counter(), time.thread_time()
+    fn(*args)
+    return time.perf_counter() - start, time.thread_time() - start_cpu
