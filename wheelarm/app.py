@@ -442,7 +442,7 @@ class App:
             return {
                 "target": {"pixel": None, "camera_m": None, "tracking": False},
                 "map": {"quality": "uninitialized", "keyframes": 0, "points": 0},
-                "scale": {"value": None, "samples": 0},
+                "scale": {"value": None, "samples": 0, "converged": False},
             }
         return self.vision.status()
 

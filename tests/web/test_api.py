@@ -71,6 +71,15 @@ async def test_status_has_the_contract_fields(harness: Harness) -> None:
     assert 0.1 < status["range_m"] < 1.0  # the sim panel stands tens of cm ahead
 
 
+async def test_status_has_the_same_shape_before_the_app_starts(harness: Harness) -> None:
+    started = harness.app.status()
+    not_started = App(harness.app.config, clock=LockstepClock(), token=TOKEN).status()
+    assert set(not_started) == set(started)
+    for block in ("target", "map", "scale"):
+        assert set(not_started[block]) == set(started[block]), block
+    assert not_started["scale"]["converged"] is False
+
+
 async def test_without_the_token_there_is_no_image_and_no_control(harness: Harness) -> None:
     for path in ("/api/status", "/snapshot.jpg", "/stream.mjpg", "/ws", "/api/sim/truth"):
         resp = await harness.client.get(path)
