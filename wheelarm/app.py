@@ -272,8 +272,8 @@ class App:
         self._check_pixel(x, y)
         frame: Frame | None = None
         if self._started and frame_seq is not None:
-            # The vision's frame history is where select() takes its template from.
-            frame = self.vision._frame_history.get(frame_seq)
+            # The vision's kept frames are where select() takes its template from.
+            frame = self.vision.frame(frame_seq)
         if frame is None:
             frame = self.topics.frames.latest()
         if frame is None:

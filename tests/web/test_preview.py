@@ -61,3 +61,16 @@ async def test_preview_of_a_frame_no_longer_kept_uses_the_newest(harness: Harnes
     preview = await resp.json()
     assert preview["snapped"] is True
     assert float(np.hypot(preview["x"] - u, preview["y"] - v)) < 3.0
+
+
+async def test_the_vision_hands_out_the_frames_it_keeps_by_number(harness: Harness) -> None:
+    await harness.clock.advance(0.3)
+    seen = harness.app.topics.frames.latest()
+    assert seen is not None
+    await harness.clock.advance(5.0 / harness.app.config.sim.camera_fps)
+    newest = harness.app.topics.frames.latest()
+    assert newest is not None and newest.seq > seen.seq
+    vision = harness.app.vision
+    # The very frames published: the one the user saw is still there after newer ones came.
+    assert vision.frame(seen.seq) is seen and vision.frame(newest.seq) is newest
+    assert vision.frame(newest.seq + 1_000) is None

@@ -666,6 +666,10 @@ class VisionPipeline:
                     cv2.LINE_AA,
                 )
 
+    def frame(self, seq: int) -> Frame | None:
+        """Camera frame ``seq`` while the vision still keeps it (the recent ones), else None."""
+        return self._frame_history.get(seq)
+
 
 def _lost() -> TrackResult:
     return TrackResult(quality=TrackQuality(tracked=False))
