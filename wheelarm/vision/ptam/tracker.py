@@ -13,8 +13,10 @@ from wheelarm.vision.ptam.map import MapSnapshot
 from wheelarm.vision.ptam.measure import PointMeasurer
 from wheelarm.vision.ptam.pose import refine_pose
 
-# A second, fine measurement pass runs when the first pose moved the points this much (px).
-_REFINE_SHIFT_PX = 1.5
+# A second, fine measurement pass runs when the first pose moved the points this much (px):
+# the references were then warped from a pose that far off. The arm's prior is typically
+# 1-2 px off (a third of the frames beyond 1.5 px), which the patches' look does not notice.
+_REFINE_SHIFT_PX = 3.0
 # Per frame, a reference keyframe is only warped for at least this many points.
 _MIN_REF_POINTS = 10
 
