@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 
 from wheelarm.calibration import CharucoSpec, Chessboard
+from wheelarm.vision import cvcompat
 
 PX_PER_SQUARE = 48
 
@@ -29,11 +30,7 @@ class BoardRenderer:
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         pixels = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-        if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4 (the Pi's, with numpy 1.x)
-            normal = cv2.undistortPointsIter(pixels, K, dist, None, None, criteria)
-        else:
-            normal = cv2.undistortPoints(pixels, K, dist, None, None, criteria=criteria)
-        normal = normal.reshape(-1, 2)
+        normal = cvcompat.undistort_points(pixels, K, dist, criteria=criteria).reshape(-1, 2)
         # Rays (x, y, 1) kept as two flat float32 arrays: elementwise work, no BLAS threads.
         self.ray_x = np.ascontiguousarray(normal[:, 0], np.float32)
         self.ray_y = np.ascontiguousarray(normal[:, 1], np.float32)

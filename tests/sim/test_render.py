@@ -12,6 +12,7 @@ from wheelarm_sim.world import SimWorld
 from wheelarm.clock import LockstepClock
 from wheelarm.geometry import make_pose
 from wheelarm.kinematics import ArmModel
+from wheelarm.vision import cvcompat
 
 from .conftest import make_config
 
@@ -70,7 +71,7 @@ def plate_corners_measured(world: SimWorld, image: np.ndarray) -> np.ndarray:
     lines = []
     for i in range(4):
         pts = edge_points(img, guess[i], guess[(i + 1) % 4])
-        und = cv2.undistortPoints(
+        und = cvcompat.undistort_points(
             pts.reshape(-1, 1, 2),
             lens.K,
             lens.dist,

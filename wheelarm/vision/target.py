@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from wheelarm.config import CameraModelConfig, VisionConfig
+from wheelarm.vision import cvcompat
 
 # ROI growth steps (relative side) when too few map points fall inside the tracked ROI: the
 # button is flat on a panel, so points around it lie on the same plane.
@@ -72,7 +73,7 @@ def undistort_pixels(pixels: np.ndarray, model: CameraModelConfig) -> np.ndarray
         k = camera_matrix(model)
         flat = pts.reshape(-1, 2)
         return np.column_stack(((flat[:, 0] - k[0, 2]) / k[0, 0], (flat[:, 1] - k[1, 2]) / k[1, 1]))
-    und = cv2.undistortPoints(
+    und = cvcompat.undistort_points(
         pts,
         camera_matrix(model),
         np.asarray(model.dist, dtype=np.float64),
