@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from wheelarm.config import VisionConfig
+from wheelarm.vision import cvcompat
 
 # The template grows from the ROI in these steps (relative side) until it holds enough
 # keypoints: a touch on a plain button centre still gets its ring, label and the plate around.
@@ -832,12 +833,12 @@ class SiftTracker:
         tidx = train_idx
         src = template.points_px[tidx]
         dst = frame_pts[query_idx]
-        homography, inlier_mask = cv2.findHomography(
+        homography, inlier_mask = cvcompat.find_homography(
             src.reshape(-1, 1, 2),
             dst.reshape(-1, 1, 2),
             cv2.RANSAC,
             self._vision.ransac_reproj_px,
-            maxIters=2000,
+            max_iters=2000,
             confidence=0.995,
         )
         if homography is None or inlier_mask is None:
@@ -847,12 +848,12 @@ class SiftTracker:
         if guided is not None and len(guided[0]) > int(inl.sum()):
             g_tidx, g_dst = guided
             g_src = template.points_px[g_tidx]
-            refined, refined_mask = cv2.findHomography(
+            refined, refined_mask = cvcompat.find_homography(
                 g_src.reshape(-1, 1, 2),
                 g_dst.reshape(-1, 1, 2),
                 cv2.RANSAC,
                 self._vision.ransac_reproj_px,
-                maxIters=500,
+                max_iters=500,
                 confidence=0.995,
             )
             # Adopt the guided matches only with their own fit: a failed re-fit keeps the first
