@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+from tests.vision.label_glyphs import put_label
 from wheelarm.config import VisionConfig
 from wheelarm.vision.sift_tracker import SiftTracker
 
@@ -33,16 +34,7 @@ def panel_texture(seed: int) -> tuple[np.ndarray, list[tuple[int, int, int]]]:
         cv2.circle(img, (cx, cy), r + 8, (60, 60, 60), -1, cv2.LINE_AA)
         cv2.circle(img, (cx, cy), r, (215, 215, 210), -1, cv2.LINE_AA)
         cv2.circle(img, (cx, cy), r - 6, (170, 170, 165), 2, cv2.LINE_AA)
-        cv2.putText(
-            img,
-            str(i + 1),
-            (cx + 55, cy + 12),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            1.1,
-            (30, 30, 30),
-            2,
-            cv2.LINE_AA,
-        )
+        put_label(img, str(i + 1), (cx + 55, cy + 12), 1.1, (30, 30, 30))
         buttons.append((cx, cy, r + 8))
     for sx, sy in [
         (px0 + 20, py0 + 20),
@@ -67,10 +59,40 @@ def view(
     return to_image @ sim @ persp @ to_centre
 
 
+def warp_bilinear(texture: np.ndarray, homography: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Bilinear texture → image warp at full precision, reflected at the border.
+
+    ``cv2.warpPerspective`` rounds source positions to 1/32 px on OpenCV 4 but not on 5 (a few
+    grey levels apart, enough to change which keypoints a frame has): here the four neighbours
+    come from nearest-pixel remaps (exact on both) and the weights from the float64 positions,
+    so both draw the same frames.
+    """
+    w, h = size
+    inv = np.linalg.inv(homography)
+    xs = np.arange(w, dtype=np.float64)[None, :]
+    ys = np.arange(h, dtype=np.float64)[:, None]
+    den = inv[2, 0] * xs + inv[2, 1] * ys + inv[2, 2]
+    sx = (inv[0, 0] * xs + inv[0, 1] * ys + inv[0, 2]) / den
+    sy = (inv[1, 0] * xs + inv[1, 1] * ys + inv[1, 2]) / den
+    x0, y0 = np.floor(sx), np.floor(sy)
+    fx = (sx - x0).astype(np.float32)[..., None]
+    fy = (sy - y0).astype(np.float32)[..., None]
+    x0, y0 = x0.astype(np.float32), y0.astype(np.float32)
+
+    def at(mx: np.ndarray, my: np.ndarray) -> np.ndarray:
+        near = cv2.remap(texture, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REFLECT)
+        return near.astype(np.float32)
+
+    top, right = at(x0, y0), at(x0 + 1, y0)
+    bottom, corner = at(x0, y0 + 1), at(x0 + 1, y0 + 1)
+    top += (right - top) * fx
+    bottom += (corner - bottom) * fx
+    top += (bottom - top) * fy
+    return np.rint(top).astype(np.uint8)
+
+
 def render(texture: np.ndarray, homography: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    img = cv2.warpPerspective(
-        texture, homography, (640, 480), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
-    )
+    img = warp_bilinear(texture, homography, (640, 480))
     return np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)
 
 

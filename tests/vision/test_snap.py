@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from tests.vision.label_glyphs import put_label
 from wheelarm.vision.snap import find_buttons, snap_to_button
 
 
@@ -42,26 +43,8 @@ def panel(
             2,
             cv2.LINE_AA,
         )
-        cv2.putText(
-            img,
-            "ABCDEF"[i],
-            (cx - 8, cy + 8),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            0.7,
-            (40, 40, 40),
-            2,
-            cv2.LINE_AA,
-        )
-        cv2.putText(
-            img,
-            str(i + 1),
-            (cx + 38, cy + 10),
-            cv2.FONT_HERSHEY_SIMPLEX,
-            0.9,
-            (30, 30, 30),
-            2,
-            cv2.LINE_AA,
-        )
+        put_label(img, "ABCDEF"[i], (cx - 8, cy + 8), 0.7, (40, 40, 40))
+        put_label(img, str(i + 1), (cx + 38, cy + 10), 0.9, (30, 30, 30))
         centres.append((float(cx), float(cy)))
         labels.append((float(cx + 48), float(cy)))
     noisy = img + rng.normal(0, 2.0, img.shape)
