@@ -12,14 +12,27 @@ import threading
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 START_TIMEOUT_S = 60.0
 SERVING = re.compile(r"serving on port (\d+)")
+
+
+def running_app(token: str, overrides: tuple[str, ...] = ()) -> Iterator[AppServer]:
+    """A started `AppServer` for a fixture to yield (a start failure fails the test)."""
+    server = AppServer(token, overrides)
+    try:
+        server.start()
+    except RuntimeError as exc:
+        pytest.fail(str(exc))
+    yield server
+    server.stop()
 
 
 class AppServer:

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from app_server import AppServer, button_radius_px, camera_pose
+from app_server import AppServer, button_radius_px, camera_pose, running_app
 from gui_helpers import Phone
 
 pytestmark = pytest.mark.browser
@@ -19,13 +19,7 @@ FOCAL_PX = 500.0  # config.yaml camera_model.fx (nominal; the sim's true focal d
 
 @pytest.fixture(scope="module")
 def app() -> Iterator[AppServer]:
-    server = AppServer(TOKEN)
-    try:
-        server.start()
-    except RuntimeError as exc:
-        pytest.fail(str(exc))
-    yield server
-    server.stop()
+    yield from running_app(TOKEN)
 
 
 @pytest.fixture

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 
 import pytest
-from app_server import AppServer
+from app_server import AppServer, running_app
 from gui_helpers import Phone
 
 pytestmark = pytest.mark.browser
@@ -19,13 +19,7 @@ STATUS_TEXT = "document.querySelector('#status-main').innerText"
 def app() -> Iterator[AppServer]:
     # Its own server: the jog leaves the arm stretched out, which the other GUI tests must not
     # inherit. A faster jog reaches the singularity (~0.45 m straight up) in ~3 s.
-    server = AppServer(TOKEN, ("control.jog_linear_speed_mps=0.2",))
-    try:
-        server.start()
-    except RuntimeError as exc:
-        pytest.fail(str(exc))
-    yield server
-    server.stop()
+    yield from running_app(TOKEN, ("control.jog_linear_speed_mps=0.2",))
 
 
 def test_jogging_up_into_the_stretched_out_arm_says_move_back(

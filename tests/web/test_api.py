@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import socket
 from collections.abc import Awaitable, Callable
-from typing import Any
+from typing import Any, get_args
 
 import cv2
 import numpy as np
@@ -18,6 +18,7 @@ from wheelarm.app import App
 from wheelarm.bench.control import IdealArm
 from wheelarm.clock import LockstepClock
 from wheelarm.config import load_config
+from wheelarm.control.servo import MotionStatus
 from wheelarm.drivers import (
     CameraDriver,
     ContactDriver,
@@ -45,14 +46,7 @@ STATUS_FIELDS = {
     "frame_seq",
 }
 # /api/status motion.motion: the motion layer's verdict on its last cycle (servo.MotionStatus).
-MOTION_VERDICTS = {
-    "ok",
-    "decelerate_singularity",
-    "halt_singularity",
-    "joint_bound",
-    "stale_command",
-    "unpowered",
-}
+MOTION_VERDICTS = set(get_args(MotionStatus))
 
 
 async def test_status_has_the_contract_fields(harness: Harness) -> None:
