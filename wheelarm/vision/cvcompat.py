@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import cv2
 import numpy as np
 
@@ -21,11 +23,14 @@ def undistort_points(
 ) -> np.ndarray:
     """``cv2.undistortPoints``; with ``criteria`` iterated to them (OpenCV 4 takes criteria
     only in ``cv2.undistortPointsIter``, OpenCV 5 only in ``cv2.undistortPoints``)."""
+    # Looked up by name: each OpenCV's type stubs know only its own signature.
+    undistort: Callable[..., np.ndarray] = cv2.undistortPoints
     if criteria is None:
-        return cv2.undistortPoints(src, camera_matrix, dist_coeffs, R=r, P=p)
-    if hasattr(cv2, "undistortPointsIter"):
-        return cv2.undistortPointsIter(src, camera_matrix, dist_coeffs, r, p, criteria)
-    return cv2.undistortPoints(src, camera_matrix, dist_coeffs, R=r, P=p, criteria=criteria)
+        return undistort(src, camera_matrix, dist_coeffs, R=r, P=p)
+    iterate: Callable[..., np.ndarray] | None = getattr(cv2, "undistortPointsIter", None)
+    if iterate is not None:
+        return iterate(src, camera_matrix, dist_coeffs, r, p, criteria)
+    return undistort(src, camera_matrix, dist_coeffs, R=r, P=p, criteria=criteria)
 
 
 def find_homography(
