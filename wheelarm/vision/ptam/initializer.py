@@ -24,6 +24,18 @@ from wheelarm.vision.ptam.triangulation import triangulate
 
 
 @dataclass(frozen=True)
+class TwoViews:
+    """The reference frame and the frame an initialisation attempt pairs it with."""
+
+    image0: np.ndarray
+    image1: np.ndarray
+    stamp0_s: float
+    stamp1_s: float
+    prior0: np.ndarray | None  # camera-to-base poses from the arm (metric), if known
+    prior1: np.ndarray | None
+
+
+@dataclass(frozen=True)
 class InitialMap:
     """Two keyframes (the first at the map origin) and the points seen in both."""
 
@@ -31,12 +43,7 @@ class InitialMap:
     points: np.ndarray  # (N, 3) map frame = first camera frame
     px0: np.ndarray  # (N, 2) ideal pixels in the first frame
     px1: np.ndarray  # (N, 2) ideal pixels in the second frame
-    image0: np.ndarray
-    image1: np.ndarray
-    stamp0_s: float
-    stamp1_s: float
-    prior0: np.ndarray | None
-    prior1: np.ndarray | None
+    views: TwoViews
     units_per_m: float | None
     rms_px: float
     parallax_deg: float
@@ -49,12 +56,7 @@ class InitAttempt:
     px0: np.ndarray  # (N, 2) ideal pixels of the tracked corners in the reference frame
     px1: np.ndarray  # (N, 2) and in this frame
     rel: np.ndarray | None  # reference camera → this camera from the arm (metric), if known
-    image0: np.ndarray
-    image1: np.ndarray
-    stamp0_s: float
-    stamp1_s: float
-    prior0: np.ndarray | None
-    prior1: np.ndarray | None
+    views: TwoViews
     tracked: int
     started: int
     disparity_px: float
@@ -171,12 +173,14 @@ class Initializer:
             px0=px0,
             px1=px1,
             rel=rel,
-            image0=self._ref,
-            image1=self._prev,
-            stamp0_s=self._ref_stamp,
-            stamp1_s=stamp_s,
-            prior0=self._ref_prior,
-            prior1=None if prior is None else prior.copy(),
+            views=TwoViews(
+                image0=self._ref,
+                image1=self._prev,
+                stamp0_s=self._ref_stamp,
+                stamp1_s=stamp_s,
+                prior0=self._ref_prior,
+                prior1=None if prior is None else prior.copy(),
+            ),
             tracked=len(px1),
             started=started,
             disparity_px=disparity,
@@ -193,12 +197,7 @@ class Initializer:
             points=result[1],
             px0=result[2],
             px1=result[3],
-            image0=pending.image0,
-            image1=pending.image1,
-            stamp0_s=pending.stamp0_s,
-            stamp1_s=pending.stamp1_s,
-            prior0=pending.prior0,
-            prior1=pending.prior1,
+            views=pending.views,
             units_per_m=result[4],
             rms_px=result[5],
             parallax_deg=result[6],

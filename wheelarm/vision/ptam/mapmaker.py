@@ -170,8 +170,9 @@ def _with_descriptors(work: _Work, k: int, camera: PinholeCamera, orb: cv2.ORB) 
 def initial_snapshot(init: InitialMap, camera: PinholeCamera) -> MapSnapshot:
     """The first map: two keyframes and the initial points (ids 0..N-1)."""
     n = init.points.shape[0]
-    kf0 = _keyframe(0, init.image0, np.eye(4), init.stamp0_s, init.prior0)
-    kf1 = _keyframe(1, init.image1, init.pose1_cw, init.stamp1_s, init.prior1)
+    views = init.views
+    kf0 = _keyframe(0, views.image0, np.eye(4), views.stamp0_s, views.prior0)
+    kf1 = _keyframe(1, views.image1, init.pose1_cw, views.stamp1_s, views.prior1)
     normal, d = fit_plane(init.points, np.zeros(3))
     snap = MapSnapshot(
         epoch=0,

@@ -171,14 +171,14 @@ class Ptam:
         snap = initial_snapshot(init, self.camera)
         self._store.install(snap)
         self._pose = init.pose1_cw.copy()
-        self._last_stamp = init.stamp1_s
-        self._anchor = _Anchor(self._pose, init.prior1, init.stamp1_s)
+        self._last_stamp = init.views.stamp1_s
+        self._anchor = _Anchor(self._pose, init.views.prior1, init.views.stamp1_s)
         self._quality = Quality.GOOD
         self._good_streak = 1
         self._frames_since_kf = 0
         n = snap.n_points
         message = f"initialised: {n} points, {init.parallax_deg:.1f}° parallax"
-        if init.stamp1_s != stamp_s:
+        if init.views.stamp1_s != stamp_s:
             # The map is of an earlier frame: this one is tracked against it.
             tracked = self._track(snap, gray, stamp_s, prior)
             return replace(tracked, initialised=True, message=message)
