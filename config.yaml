@@ -99,6 +99,7 @@ vision:
 control:
   rate_hz: 50.0                 # PBVS loop and servo writer rate, 50..500 (Hz)
   command_timeout_s: 0.1        # a twist older than this halts the arm (s)
+  target_timeout_s: 0.3         # a vision target older than this (since its frame was captured) halts a PBVS approach; targets are carried to now through the arm's motion, so this bounds how long the arm moves on its kinematics alone (s)
   jog_timeout_s: 0.3            # deadman: a jog command moves the arm at most this long (s)
   jog_linear_speed_mps: 0.05    # full-deflection joystick translation speed (m/s)
   jog_angular_speed_rps: 0.4    # full-deflection joystick rotation speed (rad/s)

@@ -182,6 +182,9 @@ class ControlConfig(Section):
 
     rate_hz: float = Field(50.0, ge=50, le=500, description="PBVS loop and servo writer rate")
     command_timeout_s: float = Field(0.1, gt=0, description="stale twist halts the arm")
+    target_timeout_s: float = Field(
+        0.3, gt=0, le=1.0, description="a vision target older than this halts a PBVS approach"
+    )
     jog_timeout_s: float = Field(0.3, gt=0, le=2.0, description="deadman for a jog command")
     jog_linear_speed_mps: float = Field(0.05, gt=0, description="full-stick translation speed")
     jog_angular_speed_rps: float = Field(0.4, gt=0, description="full-stick rotation speed")

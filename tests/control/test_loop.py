@@ -170,11 +170,11 @@ async def test_pbvs_converges_and_a_stale_target_halts(
         rig.loop.approach()
         await rig.clock.advance(1.0)
         vision.feeding = False  # vision stops: the arm must halt once the target is too old
-        await rig.clock.advance(0.3)
+        await rig.clock.advance(config.control.target_timeout_s + 0.2)
         stale = [s for s in rig.statuses if s.motion == "stale_command"]
         assert stale, "a stale target must halt the approach"
         period = 1.0 / config.control.rate_hz
-        assert stale[0].stamp_s <= 1.0 + config.control.command_timeout_s + period + 1e-9
+        assert stale[0].stamp_s <= 1.0 + config.control.target_timeout_s + period + 1e-9
         assert np.all(rig.arm.qdot == 0.0)
         vision.feeding = True
         await rig.clock.advance(8.0)
@@ -184,22 +184,24 @@ async def test_pbvs_converges_and_a_stale_target_halts(
         assert rig.statuses[-1].converged and rig.statuses[-1].mode == "pbvs"
 
 
+# Seen ``delay`` cycles before it is published, one more before the stage uses it: 80 ms old,
+# and 220 ms — older than a twist may be (command_timeout_s), as a busy vision delivers them.
+@pytest.mark.parametrize("delay", [3, 10], ids=["80ms", "220ms"])
 async def test_pbvs_with_late_targets_is_retimed_and_converges(
-    config: Config, model: ArmModel, workspace: Any
+    config: Config, model: ArmModel, workspace: Any, delay: int
 ) -> None:
     goal = workspace.press_goal(np.random.default_rng(7))
     async with running(config, model) as rig:
-        # Seen 3 cycles before it is published, one more before the stage uses it: 80 ms old.
-        vision = VisionStandIn(rig, model, goal.button_base_m, goal.normal_base, delay=3)
+        vision = VisionStandIn(rig, model, goal.button_base_m, goal.normal_base, delay=delay)
         rig.loop.approach()
         await rig.clock.advance(8.0)
         vision.close()
         finger = model.forward(rig.arm.q, "finger")[:3, 3]
         assert np.linalg.norm(finger - goal.goal_base_m) < 1e-3
         assert rig.statuses[-1].converged
-        assert not [s for s in rig.statuses if s.motion == "stale_command" and s.stamp_s > 0.2]
+        assert not [s for s in rig.statuses if s.motion == "stale_command" and s.stamp_s > 0.4]
         # The old measurements were re-expressed in the camera frame of the cycle using them:
-        # the error the law saw is the true one at that cycle, not the one 80 ms before.
+        # the error the law saw is the true one at that cycle, not the one measured.
         joints_at = {round(stamp, 6): q for q, stamp in vision.seen}
         checked = 0
         for status in rig.statuses:

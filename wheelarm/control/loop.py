@@ -28,7 +28,7 @@ call from the event loop (web handlers, the task state machine):
 
 Every halt of a moving arm (deadman, stale target, singularity, unpowered) also calls
 ``emergency_stop`` once, so the servos hold where they are instead of coasting on their lag. A
-target older than ``control.command_timeout_s`` halts a PBVS approach (it resumes with a
+target older than ``control.target_timeout_s`` halts a PBVS approach (it resumes with a
 continuous start when fresh targets return); a hardware error from the driver calls
 ``emergency_stop`` and enters ``fault``. Targets are re-expressed in the *current* camera frame
 with the nominal kinematics between the frame's capture time and now, which removes the vision
@@ -404,7 +404,8 @@ class ControlLoop:
         assert self._pbvs is not None
         target = self.targets.latest()
         age = math.inf if target is None else now - target.stamp_s
-        if target is None or not age <= self.config.control.command_timeout_s or not powered:
+        timeout_s = self.config.control.target_timeout_s
+        if target is None or not age <= timeout_s or not powered:
             self._pbvs_running = False
             return self.limiter.halt("unpowered" if not powered else "stale_command", q)
         position, normal = self._retime(target, q)
@@ -423,7 +424,9 @@ class ControlLoop:
         report.converged = step.converged
         report.distance_m = step.distance_m
         report.axis_error_rad = step.axis_error_rad
-        result = self.limiter.solve(q, step.twist, self.period_s, command_age_s=age)
+        result = self.limiter.solve(
+            q, step.twist, self.period_s, command_age_s=age, timeout_s=timeout_s
+        )
         if result.limited_by == "halt":
             self._pbvs_running = False
         return result
@@ -474,7 +477,7 @@ class ControlLoop:
         target = self.targets.latest()
         if target is None:
             return
-        if not self.clock.now() - target.stamp_s <= self.config.control.command_timeout_s:
+        if not self.clock.now() - target.stamp_s <= self.config.control.target_timeout_s:
             return  # an old measurement says nothing about where the finger drifted since
         position, _ = self._retime(target, q)
         if not np.all(np.isfinite(position)):
