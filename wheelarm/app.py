@@ -148,7 +148,10 @@ class App:
         self.overlays.append(self.vision.draw_overlay)
         # The control loop only reads the target topic, and TargetEstimate is a CameraTarget.
         targets = cast("Topic[CameraTarget]", self.vision.target_cam)
-        self.control = ControlLoop(self.arm, self.clock, self.config, targets, self.topics.joints)
+        topics = self.topics
+        self.control = ControlLoop(
+            self.arm, self.clock, self.config, targets, topics.joints, frames=topics.frames
+        )
         self.model = self.control.model
         self._spawn_stages()
         self._started = True

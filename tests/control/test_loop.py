@@ -17,10 +17,11 @@ from wheelarm.config import Config
 from wheelarm.control.jog import JogCommandError
 from wheelarm.control.loop import ControlLoop, ControlStatus, MotionRefusedError
 from wheelarm.control.pbvs import TargetCam
-from wheelarm.drivers import JointState
+from wheelarm.drivers import Frame, JointState
 from wheelarm.errors import HardwareFaultError
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
+from wheelarm.topics import Topic
 
 HOME = np.array([0.0, 1.755, -2.41, 0.655, 0.0])
 
@@ -182,6 +183,41 @@ async def test_pbvs_converges_and_a_stale_target_halts(
         finger = model.forward(rig.arm.q, "finger")[:3, 3]
         assert np.linalg.norm(finger - goal.goal_base_m) < 1e-3
         assert rig.statuses[-1].converged and rig.statuses[-1].mode == "pbvs"
+
+
+async def test_a_frozen_camera_halts_pbvs_sooner_than_an_old_target_would(
+    config: Config, model: ArmModel, workspace: Any
+) -> None:
+    """Targets may be up to target_timeout_s old (a busy vision), but when the loop sees the
+    frames a camera that stopped sending halts the approach within the twist timeout."""
+    goal = workspace.press_goal(np.random.default_rng(5))
+    async with running(config, model) as rig:
+        frames: Topic[Frame] = Topic("frames")
+        rig.loop.frames = frames
+        vision = VisionStandIn(rig, model, goal.button_base_m, goal.normal_base, delay=5)
+        image = np.zeros((1, 1, 3), np.uint8)
+
+        async def camera() -> None:
+            seq = 0
+            while True:
+                frames.publish(Frame(seq, rig.clock.now(), image))
+                seq += 1
+                await rig.clock.sleep(1.0 / 30.0)
+
+        grab = asyncio.create_task(camera())
+        rig.loop.approach()
+        await rig.clock.advance(1.0)
+        assert rig.statuses[-1].mode == "pbvs" and rig.statuses[-1].motion == "ok"
+        grab.cancel()  # the camera freezes; the last targets are still young enough
+        vision.feeding = False
+        t_freeze = rig.clock.now()
+        await rig.clock.advance(config.control.target_timeout_s)
+        vision.close()
+        stale = [st for st in rig.statuses if st.motion == "stale_command"]
+        assert stale, "a frozen camera must halt the approach"
+        period = 1.0 / config.control.rate_hz
+        assert stale[0].stamp_s <= t_freeze + config.control.command_timeout_s + period + 1e-9
+        assert stale[0].stamp_s < t_freeze + config.control.target_timeout_s - period
 
 
 # Seen ``delay`` cycles before it is published, one more before the stage uses it: 80 ms old,

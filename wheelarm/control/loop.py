@@ -28,8 +28,9 @@ call from the event loop (web handlers, the task state machine):
 
 Every halt of a moving arm (deadman, stale target, singularity, unpowered) also calls
 ``emergency_stop`` once, so the servos hold where they are instead of coasting on their lag. A
-target older than ``control.target_timeout_s`` halts a PBVS approach (it resumes with a
-continuous start when fresh targets return); a hardware error from the driver calls
+target older than ``control.target_timeout_s``, or a camera frame older than
+``control.command_timeout_s`` when the loop sees the frames, halts a PBVS approach (it resumes
+with a continuous start when fresh targets return); a hardware error from the driver calls
 ``emergency_stop`` and enters ``fault``. Targets are re-expressed in the *current* camera frame
 with the nominal kinematics between the frame's capture time and now, which removes the vision
 latency from the loop.
@@ -53,7 +54,7 @@ from wheelarm.config import Config
 from wheelarm.control.jog import Jogger
 from wheelarm.control.pbvs import CameraTarget, GuardedMove, PbvsController, PbvsStep
 from wheelarm.control.servo import Limit, MotionStatus, ResolvedRate, ServoResult, Twist
-from wheelarm.drivers import ArmDriver, JointState
+from wheelarm.drivers import ArmDriver, Frame, JointState
 from wheelarm.errors import HardwareFaultError, WheelarmError
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
@@ -178,8 +179,12 @@ class ControlLoop:
         targets: Topic[CameraTarget] | None = None,
         joints: Topic[JointState] | None = None,
         model: ArmModel | None = None,
+        frames: Topic[Frame] | None = None,
     ) -> None:
         self.arm = arm
+        # The camera's frames, when the loop may see them: a frozen or dropped camera halts a
+        # PBVS approach within the twist timeout, however young the last target still is.
+        self.frames = frames
         self.clock = clock
         self.config = config
         self.model = model or ArmModel.from_config(config.robot)
@@ -405,7 +410,7 @@ class ControlLoop:
         target = self.targets.latest()
         age = math.inf if target is None else now - target.stamp_s
         timeout_s = self.config.control.target_timeout_s
-        if target is None or not age <= timeout_s or not powered:
+        if target is None or not age <= timeout_s or not self._camera_live(now) or not powered:
             self._pbvs_running = False
             return self.limiter.halt("unpowered" if not powered else "stale_command", q)
         position, normal = self._retime(target, q)
@@ -430,6 +435,14 @@ class ControlLoop:
         if result.limited_by == "halt":
             self._pbvs_running = False
         return result
+
+    def _camera_live(self, now: float) -> bool:
+        """Whether the newest camera frame is younger than the twist timeout (True when the
+        loop is not given the frames)."""
+        if self.frames is None:
+            return True
+        frame = self.frames.latest()
+        return frame is not None and now - frame.stamp_s <= self.config.control.command_timeout_s
 
     def _guarded_cycle(self, q: np.ndarray, powered: bool, report: _SourceReport) -> ServoResult:
         if self._guarded_request is not None:
