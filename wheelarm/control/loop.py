@@ -185,6 +185,8 @@ class ControlLoop:
         # The camera's frames, when the loop may see them: a frozen or dropped camera halts a
         # PBVS approach within the twist timeout, however young the last target still is.
         self.frames = frames
+        self._frames_seen = -1
+        self._frame_arrived_s = -math.inf
         self.clock = clock
         self.config = config
         self.model = model or ArmModel.from_config(config.robot)
@@ -437,12 +439,15 @@ class ControlLoop:
         return result
 
     def _camera_live(self, now: float) -> bool:
-        """Whether the newest camera frame is younger than the twist timeout (True when the
-        loop is not given the frames)."""
+        """Whether a new camera frame arrived within the twist timeout (True when the loop is
+        not given the frames). Arrival, not capture time: a busy renderer or driver delivers
+        frames late, a frozen camera delivers none."""
         if self.frames is None:
             return True
-        frame = self.frames.latest()
-        return frame is not None and now - frame.stamp_s <= self.config.control.command_timeout_s
+        if self.frames.version != self._frames_seen:
+            self._frames_seen = self.frames.version
+            self._frame_arrived_s = now
+        return now - self._frame_arrived_s <= self.config.control.command_timeout_s
 
     def _guarded_cycle(self, q: np.ndarray, powered: bool, report: _SourceReport) -> ServoResult:
         if self._guarded_request is not None:
