@@ -47,9 +47,9 @@ _EXTRAPOLATION_PENALTY = 5.0
 # With the arm's motion predicting where each template keypoint will be, descriptors are only
 # computed for window keypoints this near one (px): the others cannot be its match.
 _PREDICTED_RADIUS_PX = 8.0
-# A frame whose ROI is within this factor of the refresh size keeps all its descriptors; its
-# keypoints become the new template when their resolution is within the tolerance of the
-# template's (relative).
+# A frame whose ROI, extrapolated from the last two good frames, comes within this factor of
+# the refresh size keeps all its descriptors; its keypoints become the new template when
+# their resolution is within the tolerance of the template's (relative).
 _REFRESH_NEAR = 1.01
 _REUSE_SCALE_TOLERANCE = 0.1
 # A homography that shrinks or grows the ROI area by more than this is a false lock.

@@ -87,7 +87,6 @@ class Initializer:
     ``feed`` is the per-frame part (corner tracking, a few ms): it returns an `InitAttempt`
     once the motion is large enough; ``attempt`` (homography, decomposition, triangulation,
     two-view bundle adjustment) turns it into a map or None and may run in another thread.
-    ``step`` does both in one call.
     """
 
     def __init__(self, camera: PinholeCamera, cfg: PtamConfig) -> None:
@@ -118,13 +117,6 @@ class Initializer:
         self._ref_stamp = stamp_s
         self._ref_prior = None if prior is None else prior.copy()
         self.status = InitStatus(len(pts), len(pts), 0.0, "reference frame taken; move the camera")
-
-    def step(
-        self, gray: np.ndarray, stamp_s: float, prior: np.ndarray | None = None
-    ) -> InitialMap | None:
-        """``feed`` and, when it gives one, ``attempt`` in this thread."""
-        pending = self.feed(gray, stamp_s, prior)
-        return None if pending is None else self.attempt(pending)
 
     def feed(
         self, gray: np.ndarray, stamp_s: float, prior: np.ndarray | None = None

@@ -70,9 +70,7 @@ class Mapper:
             previous = [f for f in self._futures if not f.done()]
             self._phase = "queued"
         # Outside the lock: an executor may run the job inline (tests, single-core setups).
-        future = self._executor.submit(self._run, cand, job, previous)
-        with self._lock:
-            self._futures = [f for f in self._futures if not f.done()] + [future]
+        self.run(self._run, cand, job, previous)
         return True
 
     def run(self, fn: Callable[..., T], *args: object) -> Future[T]:
