@@ -351,3 +351,49 @@ def test_a_refresh_takes_the_frame_own_keypoints_and_redetection_still_works(
     found = tracker.redetect(far_img)
     assert found.tracked and found.pixel is not None
     assert np.linalg.norm(np.subtract(found.pixel, project(far, [(bx, by)])[0])) < 3.0
+
+
+def test_the_match_radius_follows_how_far_off_the_prediction_was(scene, monkeypatch) -> None:
+    """Accurate motion hints narrow the searched box (SIFT's cost goes with its area); a hint
+    off by more than the radius still finds the target and widens it for the next frame."""
+    import wheelarm.vision.sift_tracker as sift_tracker
+
+    texture, buttons = scene
+    rng = np.random.default_rng(7)
+    cv2.setRNGSeed(7)
+    tracker = SiftTracker(VisionConfig())
+    bx, by, _ = buttons[2]
+    h0 = view(0, 0, 0.6, 0.0)
+    tracker.select(render(texture, h0, rng), tuple(project(h0, [(bx, by)])[0]))
+    calls: list[tuple[bool, float]] = []
+    real_detect = sift_tracker._detect
+
+    def recorded(sift, crop, scale, near_px=None, radius_px=8.0):  # type: ignore[no-untyped-def]
+        calls.append((near_px is not None, radius_px))
+        return real_detect(sift, crop, scale, near_px, radius_px)
+
+    monkeypatch.setattr(sift_tracker, "_detect", recorded)
+
+    def step(k: int, hint: tuple[float, float]) -> list[tuple[bool, float]]:
+        calls.clear()
+        hk = view(4.0 * k, 0, 0.6, 0.0)
+        result = tracker.track(render(texture, hk, rng), motion_hint_px=hint)
+        assert result.tracked and result.pixel is not None, f"lost at frame {k}"
+        truth = project(hk, [(bx, by)])[0]
+        assert np.linalg.norm(np.subtract(result.pixel, truth)) < 2.0
+        return list(calls)
+
+    first = step(1, (4.0, 0.0))
+    assert first == [(True, sift_tracker._PREDICTED_RADIUS_MAX_PX)]
+    for k in range(2, 6):
+        narrowed = step(k, (4.0, 0.0))
+    assert narrowed[0][1] < 0.75 * sift_tracker._PREDICTED_RADIUS_MAX_PX, narrowed
+    assert len(narrowed) == 1
+    # The hint misses by 9 px: found all the same (in the narrow box, or the whole window) ...
+    step(6, (4.0 + 9.0, 0.0))
+    # ... and the next frame's box is as wide as it gets.
+    widened = step(7, (4.0 + 9.0, 0.0))
+    assert widened[0] == (True, sift_tracker._PREDICTED_RADIUS_MAX_PX), widened
+    # Accurate hints narrow it again, gradually.
+    step(8, (4.0, 0.0))
+    assert step(9, (4.0, 0.0))[0][1] < sift_tracker._PREDICTED_RADIUS_MAX_PX

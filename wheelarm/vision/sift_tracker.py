@@ -17,8 +17,9 @@ from wheelarm.vision import cvcompat
 # keypoints: a touch on a plain button centre still gets its ring, label and the plate around.
 _TEMPLATE_GROWTH = (1.0, 1.5, 2.0, 2.5)
 _TEMPLATE_MIN_FEATURES = 40
-# SIFT needs context around a keypoint for its descriptor; crops carry this margin.
-_CROP_MARGIN_PX = 16
+# SIFT needs context around a keypoint for its descriptor; crops carry this margin (at 12 px
+# as many inliers as at 16, and SIFT's cost goes with the crop's area).
+_CROP_MARGIN_PX = 12
 # Lower than OpenCV's 0.04 so the low-contrast brushed plate still yields keypoints; lower
 # still on a resampled image, whose finest details lose contrast (at half size this keeps as
 # many inliers as the full-size image gives).
@@ -45,8 +46,13 @@ _REFRESH_INLIER_FRACTION = 0.4
 # inliers (extrapolating a shear or a perspective term fitted to noise is how it goes wrong).
 _EXTRAPOLATION_PENALTY = 5.0
 # With the arm's motion predicting where each template keypoint will be, descriptors are only
-# computed for window keypoints this near one (px): the others cannot be its match.
-_PREDICTED_RADIUS_PX = 8.0
+# computed for window keypoints near one: the others cannot be its match. The radius follows
+# how far off the last prediction was (this factor of its worst inlier plus a pixel), within
+# these bounds (px); a prediction off by more loses the target and the whole window is searched.
+_PREDICTED_RADIUS_MIN_PX = 4.0
+_PREDICTED_RADIUS_MAX_PX = 8.0
+_PREDICTED_RADIUS_FACTOR = 1.5
+_PREDICTED_RADIUS_DECAY = 0.8
 # A frame whose ROI, extrapolated from the last two good frames, comes within this factor of
 # the refresh size keeps all its descriptors; its keypoints become the new template when
 # their resolution is within the tolerance of the template's (relative).
@@ -145,6 +151,7 @@ class _State:
     last_good: TrackResult | None
     reference_inliers: int = 0  # inliers of the first fix against the current template
     previous_good: TrackResult | None = None  # the good result before ``last_good``
+    predicted_radius_px: float = _PREDICTED_RADIUS_MAX_PX
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -177,11 +184,15 @@ class _Sift:
 
 
 def _detect(
-    sift: _Sift, crop: np.ndarray, scale: float, near_px: np.ndarray | None = None
+    sift: _Sift,
+    crop: np.ndarray,
+    scale: float,
+    near_px: np.ndarray | None = None,
+    radius_px: float = _PREDICTED_RADIUS_MAX_PX,
 ) -> tuple[Sequence[cv2.KeyPoint], np.ndarray | None, np.ndarray]:
     """SIFT keypoints, descriptors and keypoint pixels (in ``crop``) of ``crop`` resampled by
-    ``scale`` (1 = as is); with ``near_px`` (crop pixels) only keypoints within
-    ``_PREDICTED_RADIUS_PX`` of one of them (the pyramid is the same, the descriptors fewer)."""
+    ``scale`` (1 = as is); with ``near_px`` (crop pixels) only keypoints within ``radius_px``
+    of one of them (the pyramid is the same, the descriptors fewer)."""
     scale_xy = np.ones(2)
     detector = sift.native
     if scale < 1.0:
@@ -192,7 +203,7 @@ def _detect(
     mask = None
     if near_px is not None:
         mask = np.zeros(crop.shape[:2], np.uint8)
-        radius = max(1, round(_PREDICTED_RADIUS_PX * float(scale_xy.min())))
+        radius = max(1, round(radius_px * float(scale_xy.min())))
         for u, v in np.rint((near_px + 0.5) * scale_xy - 0.5).astype(int):
             cv2.circle(mask, (int(u), int(v)), radius, 255, -1)
     keypoints, descriptors = detector.detectAndCompute(crop, mask)
@@ -202,11 +213,11 @@ def _detect(
 
 
 def _predicted_box(
-    predicted_px: np.ndarray, window: tuple[int, int, int, int]
+    predicted_px: np.ndarray, window: tuple[int, int, int, int], radius_px: float
 ) -> tuple[int, int, int, int]:
     """The part of ``window`` within the match radius plus SIFT's descriptor margin of the
     predicted keypoints' bounding box."""
-    pad = _PREDICTED_RADIUS_PX + _CROP_MARGIN_PX
+    pad = radius_px + _CROP_MARGIN_PX
     lo = predicted_px.min(axis=0) - pad
     hi = predicted_px.max(axis=0) + pad
     wx0, wy0, wx1, wy1 = window
@@ -606,9 +617,11 @@ class SiftTracker:
         cover = None
         if predicted is not None:
             cover = self._refresh_cover(model, motion_hint_px, (width, height))
+        with self._state_lock:
+            radius = self._state.predicted_radius_px
         with self._track_lock:
             result, found = self._match(
-                gray, window, self._track_sift, model, False, predicted, cover
+                gray, window, self._track_sift, model, False, predicted, cover, radius
             )
             if predicted is not None and not result.tracked:
                 # The prediction can be off (a jolt, a bad motion hint): the whole window
@@ -616,6 +629,8 @@ class SiftTracker:
                 result, found = self._match(gray, window, self._track_sift, model, False)
             refreshed = self._refresh(gray, model, result, found) if result.tracked else None
         self._store(epoch, result, only_if_lost=False, model=model)
+        if predicted is not None and result.tracked:
+            self._follow_prediction_error(epoch, predicted, result)
         if refreshed is not None:
             with self._state_lock:
                 if self._state.epoch == epoch and self._model is model:
@@ -623,6 +638,23 @@ class SiftTracker:
                     self._state.last_good = self._start(refreshed.template)
                     self._state.reference_inliers = 0
         return result
+
+    def _follow_prediction_error(
+        self, epoch: int, predicted: np.ndarray, result: TrackResult
+    ) -> None:
+        """Fit the next frame's match radius to how far off this prediction was: widened at
+        once, narrowed gradually."""
+        if result.template_idx.size == 0 or result.template_idx.min() < 0:
+            return
+        error = np.linalg.norm(predicted[result.template_idx] - result.matched_px, axis=1)
+        wanted = _PREDICTED_RADIUS_FACTOR * float(error.max()) + 1.0
+        with self._state_lock:
+            if self._state.epoch != epoch:
+                return
+            radius = max(wanted, _PREDICTED_RADIUS_DECAY * self._state.predicted_radius_px)
+            self._state.predicted_radius_px = min(
+                max(radius, _PREDICTED_RADIUS_MIN_PX), _PREDICTED_RADIUS_MAX_PX
+            )
 
     def _refresh_cover(
         self,
@@ -646,7 +678,7 @@ class SiftTracker:
         if 1.0 / near < ratio < near:
             return None
         side = max(_corner_extent(good.corners_px) * math.sqrt(trend), self._vision.roi_size_px)
-        half = side / 2.0 + _CROP_MARGIN_PX + _PREDICTED_RADIUS_PX
+        half = side / 2.0 + _CROP_MARGIN_PX + _PREDICTED_RADIUS_MAX_PX
         x = good.pixel[0] + motion_hint_px[0]
         y = good.pixel[1] + motion_hint_px[1]
         return _clip_rect(x - half, y - half, x + half, y + half, *image_size)
@@ -765,6 +797,7 @@ class SiftTracker:
         full_frame: bool,
         predicted_px: np.ndarray | None = None,
         cover: tuple[int, int, int, int] | None = None,
+        radius_px: float = _PREDICTED_RADIUS_MAX_PX,
     ) -> tuple[TrackResult, _Detections | None]:
         """The target in ``window``, and (with ``cover``, a rectangle searched as well) every
         keypoint SIFT found there."""
@@ -788,7 +821,7 @@ class SiftTracker:
         if predicted_px is not None:
             # Only the box the predicted keypoints span can hold their matches: SIFT runs
             # over it (at the window's resolution), about half the window's area.
-            x0, y0, x1, y1 = _predicted_box(predicted_px, window)
+            x0, y0, x1, y1 = _predicted_box(predicted_px, window, radius_px)
             if cover is not None:
                 x0, y0 = min(x0, cover[0]), min(y0, cover[1])
                 x1, y1 = max(x1, cover[2]), max(y1, cover[3])
@@ -797,12 +830,20 @@ class SiftTracker:
         crop = gray[y0:y1, x0:x1]
         keep_all = cover is not None
         near = None if predicted_px is None or keep_all else predicted_px - np.array([x0, y0])
-        keypoints, descriptors, frame_pts = _detect(sift, crop, shrink, near)
+        keypoints, descriptors, frame_pts = _detect(sift, crop, shrink, near, radius_px)
         if descriptors is None or len(keypoints) < 4:
             return lost, None
         frame_pts += np.array([x0, y0])
         descriptors = np.asarray(descriptors, dtype=np.float32)
         found = _Detections(frame_pts, descriptors, (x0, y0, x1, y1), shrink) if keep_all else None
+        if keep_all and predicted_px is not None:
+            # Kept for the new template, but matched only where a template keypoint can be,
+            # as on any other frame (the refresh frame would otherwise match all of them).
+            gap = frame_pts[:, None, :] - predicted_px[None, :, :]
+            near_any = np.min(np.einsum("fpk,fpk->fp", gap, gap), axis=1) <= radius_px**2
+            frame_pts, descriptors = frame_pts[near_any], descriptors[near_any]
+            if len(frame_pts) < 4:
+                return lost, found
         return self._locate(template, matcher, frame_pts, descriptors, lost), found
 
     def _locate(
