@@ -23,8 +23,8 @@ _LAYER_SIGNIFICANCE = 3.0
 # LK forward-backward disagreement above which a tracked corner is dropped (px).
 _FB_MAX_PX = 0.5
 # Frame-to-frame motion LK is given room for around the corners (px); its 2-level pyramid
-# reaches about this far anyway.
-_LK_MARGIN_PX = 64
+# reaches about this far anyway (the window's half-side times 1 + 2 + 4).
+_LK_MARGIN_PX = 32
 _LK_WINDOW_PX = 11
 
 
@@ -396,11 +396,19 @@ class KeypointTriangulator:
         proj = np.eye(3)[None] - dirs[:, :, None] * dirs[:, None, :]
         pc = proj @ centre
         self._grow(int(idx.max()) + 1)
-        np.add.at(self._a, idx, proj)
-        np.add.at(self._b, idx, pc)
-        np.add.at(self._c, idx, pc @ centre)
-        np.add.at(self._centre_sum, idx, np.broadcast_to(centre, (len(idx), 3)))
-        np.add.at(self._views, idx, 1)
+        if np.unique(idx).size == idx.size:
+            # One view per keypoint (the usual case): plain indexed sums, much faster.
+            self._a[idx] += proj
+            self._b[idx] += pc
+            self._c[idx] += pc @ centre
+            self._centre_sum[idx] += centre
+            self._views[idx] += 1
+        else:
+            np.add.at(self._a, idx, proj)
+            np.add.at(self._b, idx, pc)
+            np.add.at(self._c, idx, pc @ centre)
+            np.add.at(self._centre_sum, idx, np.broadcast_to(centre, (len(idx), 3)))
+            np.add.at(self._views, idx, 1)
         self._count += len(idx)
 
     def points(self) -> tuple[np.ndarray, np.ndarray]:
