@@ -397,3 +397,31 @@ def test_the_match_radius_follows_how_far_off_the_prediction_was(scene, monkeypa
     # Accurate hints narrow it again, gradually.
     step(8, (4.0, 0.0))
     assert step(9, (4.0, 0.0))[0][1] < sift_tracker._PREDICTED_RADIUS_MAX_PX
+
+
+def test_the_closed_form_fits_equal_general_least_squares() -> None:
+    """Similarity, affine and leave-one-out residuals from the pair moments match lstsq/pinv,
+    collinear sources included (they fall back to the general solver)."""
+    from wheelarm.vision.sift_tracker import _fit_affine, _fit_similarity, _loo_residuals
+
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        n = int(rng.integers(3, 50))
+        src = rng.uniform(0, 150, (n, 2))
+        if trial % 10 == 0:
+            src[:, 1] = 2 * src[:, 0] + 1
+        dst = src @ rng.normal(0, 0.3, (2, 2)) + src + rng.normal(0, 5, 2)
+        dst += rng.normal(0, 0.5, (n, 2))
+        ones = np.ones((n, 1))
+        design = np.zeros((2 * n, 4))
+        design[0::2] = np.column_stack([src[:, 0], -src[:, 1], ones[:, 0], 0 * ones[:, 0]])
+        design[1::2] = np.column_stack([src[:, 1], src[:, 0], 0 * ones[:, 0], ones[:, 0]])
+        (a, b, tx, ty), *_ = np.linalg.lstsq(design, dst.reshape(-1), rcond=None)
+        assert np.allclose(_fit_similarity(src, dst)[:2], [[a, -b, tx], [b, a, ty]], atol=1e-6)
+        affine_design = np.hstack([src, ones])
+        coeffs, *_ = np.linalg.lstsq(affine_design, dst, rcond=None)
+        assert np.allclose(_fit_affine(src, dst)[:2], coeffs.T, atol=1e-6)
+        resid = np.linalg.norm(affine_design @ coeffs - dst, axis=1)
+        hat = affine_design @ np.linalg.pinv(affine_design.T @ affine_design) @ affine_design.T
+        loo = resid / np.maximum(1.0 - np.diag(hat), 1e-3)
+        assert np.allclose(_loo_residuals(src, dst), loo, rtol=1e-6, atol=1e-6)

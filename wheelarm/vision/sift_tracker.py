@@ -266,20 +266,87 @@ def _area(poly: np.ndarray) -> float:
     return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
 
 
-def _fit_similarity(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+@dataclass(frozen=True)
+class _Moments:
+    """Sums over point pairs (x, y) → (u, v) that the small fits below are solved from: one
+    matrix product instead of a general solver per fit (they run several times a frame)."""
+
+    n: int
+    mean_src: tuple[float, float]
+    mean_dst: tuple[float, float]
+    sxx: float  # centred Σx², Σxy, Σy² of the sources
+    sxy: float
+    syy: float
+    sxu: float  # centred Σxu, Σxv, Σyu, Σyv
+    sxv: float
+    syu: float
+    syv: float
+
+    @classmethod
+    def of(cls, src: np.ndarray, dst: np.ndarray) -> _Moments:
+        n = len(src)
+        both = np.column_stack((src, dst))
+        mean = both.sum(axis=0) / n
+        centred = both - mean
+        m = centred.T @ centred
+        return cls(
+            n,
+            (float(mean[0]), float(mean[1])),
+            (float(mean[2]), float(mean[3])),
+            float(m[0, 0]),
+            float(m[0, 1]),
+            float(m[1, 1]),
+            float(m[0, 2]),
+            float(m[0, 3]),
+            float(m[1, 2]),
+            float(m[1, 3]),
+        )
+
+    def inverse_scatter(self) -> tuple[float, float, float] | None:
+        """(a, b, c) of the inverse source scatter [[a, b], [b, c]]; None when about collinear."""
+        det = self.sxx * self.syy - self.sxy * self.sxy
+        if det <= 1e-9 * max(self.sxx * self.syy, 1e-12):
+            return None
+        return self.syy / det, -self.sxy / det, self.sxx / det
+
+    def affine_linear(self) -> np.ndarray | None:
+        """The least-squares affine map's 2×2 part (None for about collinear sources)."""
+        inverse = self.inverse_scatter()
+        if inverse is None:
+            return None
+        a, b, c = inverse
+        # (dstᵀ·src)·scatter⁻¹ with dstᵀ·src = [[Σxu, Σyu], [Σxv, Σyv]].
+        return np.array(
+            [
+                [self.sxu * a + self.syu * b, self.sxu * b + self.syu * c],
+                [self.sxv * a + self.syv * b, self.sxv * b + self.syv * c],
+            ]
+        )
+
+
+def _fit_similarity(src: np.ndarray, dst: np.ndarray, m: _Moments | None = None) -> np.ndarray:
     """Least-squares rotation, uniform scale and translation as a 3×3 matrix."""
-    n = len(src)
-    design = np.zeros((2 * n, 4))
-    design[0::2] = np.column_stack([src[:, 0], -src[:, 1], np.ones(n), np.zeros(n)])
-    design[1::2] = np.column_stack([src[:, 1], src[:, 0], np.zeros(n), np.ones(n)])
-    (a, b, tx, ty), *_ = np.linalg.lstsq(design, dst.reshape(-1), rcond=None)
+    m = _Moments.of(src, dst) if m is None else m
+    spread = m.sxx + m.syy
+    a = b = 0.0
+    if spread > 1e-12:
+        a = (m.sxu + m.syv) / spread
+        b = (m.sxv - m.syu) / spread
+    (xs, ys), (xd, yd) = m.mean_src, m.mean_dst
+    tx = xd - (a * xs - b * ys)
+    ty = yd - (b * xs + a * ys)
     return np.array([[a, -b, tx], [b, a, ty], [0.0, 0.0, 1.0]])
 
 
-def _fit_affine(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    design = np.column_stack([src, np.ones(len(src))])
-    coeffs, *_ = np.linalg.lstsq(design, dst, rcond=None)
-    return np.vstack([coeffs.T, [0.0, 0.0, 1.0]])
+def _fit_affine(src: np.ndarray, dst: np.ndarray, m: _Moments | None = None) -> np.ndarray:
+    m = _Moments.of(src, dst) if m is None else m
+    linear = m.affine_linear()
+    if linear is None:
+        design = np.column_stack([src, np.ones(len(src))])
+        coeffs, *_ = np.linalg.lstsq(design, dst, rcond=None)
+        return np.vstack([coeffs.T, [0.0, 0.0, 1.0]])
+    shift = np.asarray(m.mean_dst) - linear @ np.asarray(m.mean_src)
+    return np.array([[*linear[0], shift[0]], [*linear[1], shift[1]], [0.0, 0.0, 1.0]])
 
 
 def _select_model(
@@ -299,10 +366,11 @@ def _select_model(
         refit, _ = cv2.findHomography(src.reshape(-1, 1, 2), dst.reshape(-1, 1, 2), 0)
         if refit is not None:
             homography = refit
-    candidates = [(_fit_similarity(src, dst), 4)]
+    moments = _Moments.of(src, dst)
+    candidates = [(_fit_similarity(src, dst, moments), 4)]
     if n >= 6:
-        candidates += [(_fit_affine(src, dst), 6), (homography, 8)]
-    extra = _EXTRAPOLATION_PENALTY if _outside(src, anchor) else 0.0
+        candidates += [(_fit_affine(src, dst, moments), 6), (homography, 8)]
+    extra = _EXTRAPOLATION_PENALTY if _outside(moments, anchor) else 0.0
     floor = 1e-6 * n  # exact data: do not reward fitting nothing
     best, best_aic = homography, math.inf
     for model, k in candidates:
@@ -314,26 +382,45 @@ def _select_model(
     return best
 
 
-def _outside(points: np.ndarray, anchor: np.ndarray) -> bool:
-    """Whether ``anchor`` lies beyond two standard deviations of the points' spread."""
-    centred = points - points.mean(axis=0)
-    cov = centred.T @ centred / max(len(points) - 1, 1) + 1e-6 * np.eye(2)
-    rel = np.asarray(anchor, dtype=float) - points.mean(axis=0)
-    return float(rel @ np.linalg.solve(cov, rel)) > 4.0
+def _outside(m: _Moments, anchor: np.ndarray) -> bool:
+    """Whether ``anchor`` lies beyond two standard deviations of the sources' spread."""
+    dof = max(m.n - 1, 1)
+    sxx, sxy, syy = m.sxx / dof + 1e-6, m.sxy / dof, m.syy / dof + 1e-6
+    rx, ry = float(anchor[0]) - m.mean_src[0], float(anchor[1]) - m.mean_src[1]
+    det = sxx * syy - sxy * sxy
+    return (syy * rx * rx - 2 * sxy * rx * ry + sxx * ry * ry) / det > 4.0
 
 
 def _loo_residuals(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     """Leave-one-out residuals of an affine fit: each point against the fit of the others.
 
     A wrong match far from the rest pulls the fit towards itself and hides its own residual;
-    left out, it shows (r / (1 − h) with h the point's leverage).
+    left out, it shows (r / (1 − h) with h the point's leverage, 1/n + its Mahalanobis term).
     """
-    design = np.column_stack([src, np.ones(len(src))])
-    coeffs, *_ = np.linalg.lstsq(design, dst, rcond=None)
-    resid = np.linalg.norm(design @ coeffs - dst, axis=1)
-    gram_inv = np.linalg.pinv(design.T @ design)
-    leverage = np.einsum("ij,jk,ik->i", design, gram_inv, design)
+    m = _Moments.of(src, dst)
+    linear, inverse = m.affine_linear(), m.inverse_scatter()
+    if linear is None or inverse is None:
+        design = np.column_stack([src, np.ones(len(src))])
+        coeffs, *_ = np.linalg.lstsq(design, dst, rcond=None)
+        resid = np.linalg.norm(design @ coeffs - dst, axis=1)
+        gram_inv = np.linalg.pinv(design.T @ design)
+        leverage = np.einsum("ij,jk,ik->i", design, gram_inv, design)
+        return resid / np.maximum(1.0 - leverage, 1e-3)
+    sc = src - np.asarray(m.mean_src)
+    dc = dst - np.asarray(m.mean_dst)
+    gap = sc @ linear.T - dc
+    resid = np.sqrt(np.einsum("ij,ij->i", gap, gap))
+    a, b, c = inverse
+    x, y = sc[:, 0], sc[:, 1]
+    leverage = 1.0 / m.n + (a * x * x + 2 * b * x * y + c * y * y)
     return resid / np.maximum(1.0 - leverage, 1e-3)
+
+
+def _median(values: np.ndarray) -> float:
+    """np.median without its overhead (a few dozen values, several times a frame)."""
+    ordered = np.sort(values)
+    n = len(ordered)
+    return 0.5 * float(ordered[(n - 1) // 2] + ordered[n // 2])
 
 
 def _fit_robust(
@@ -348,7 +435,7 @@ def _fit_robust(
     mask = np.ones(len(src), dtype=bool)
     if len(src) >= 8:
         loo = _loo_residuals(src, dst)
-        sigma = max(_MIN_RESIDUAL_SIGMA_PX, 1.4826 * float(np.median(loo)))
+        sigma = max(_MIN_RESIDUAL_SIGMA_PX, 1.4826 * _median(loo))
         trimmed = loo <= max(3.0 * sigma, _LOO_MIN_PX)
         if trimmed.sum() >= 6:
             mask = trimmed
@@ -357,7 +444,7 @@ def _fit_robust(
         model = _select_model(src[mask], dst[mask], homography, anchor)
         proj = cv2.perspectiveTransform(src.reshape(-1, 1, 2), model).reshape(-1, 2)
         res = np.linalg.norm(proj - dst, axis=1)
-        sigma = max(_MIN_RESIDUAL_SIGMA_PX, 1.4826 * float(np.median(res[mask])))
+        sigma = max(_MIN_RESIDUAL_SIGMA_PX, 1.4826 * _median(res[mask]))
         new_mask = mask & (res <= min(tol_px, 3.0 * sigma))
         if new_mask.sum() < 4 or np.array_equal(new_mask, mask):
             break
