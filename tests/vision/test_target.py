@@ -350,3 +350,24 @@ def test_tracked_corners_map_the_spot_they_follow() -> None:
     assert np.max(np.abs(pts[:, 2] - 0.3)) < 0.0005
     corners.reset()
     assert corners.tracks == 0 and len(corners.points()) == 0
+
+
+def test_tracked_corners_follow_every_other_frame_at_a_minimum_interval() -> None:
+    """At 30 fps with a 0.05 s interval every other frame is followed (half the LK cost);
+    LK bridges the doubled motion and the mapped corners are as precise."""
+    rng = np.random.default_rng(17)
+    texture = cv2.GaussianBlur(rng.uniform(0, 255, (900, 1200)), (0, 0), 2.0).astype(np.uint8)
+    texture = cv2.equalizeHist(texture)
+    corners = TrackedCorners(CameraModelConfig(), min_interval_s=0.05)
+    followed = 0
+    for k, pose in enumerate(sweep_poses(40, 0.03)):
+        stamp_s = k / 30.0
+        due = corners.due(stamp_s)
+        before = corners.observations
+        corners.update(render_plane(texture, pose, 0.3), pose, (320.0, 240.0), 40.0, stamp_s)
+        assert (corners.observations > before) == due, k
+        followed += due
+    assert followed == 20
+    pts = corners.points()
+    assert len(pts) >= 10
+    assert np.max(np.abs(pts[:, 2] - 0.3)) < 0.0005

@@ -59,6 +59,9 @@ _FOOTPRINT_WINDOW = 2.5
 _TEMPLATE_ID_STRIDE = 4096
 # Corners on the target are looked for this many layer radii around it.
 _TARGET_CORNER_WINDOW = 1.5
+# The footprint and target corners are followed at most this often (s): every other frame of
+# a 30 fps camera gives their triangulation views enough, at half the cost.
+_CORNER_INTERVAL_S = 0.05
 # A sonar reading is paired with the camera pose of a frame at most this far away in time (s).
 _MAX_POSE_AGE_S = 0.05
 # While the target is lost, full-frame re-detections start at most this often (s): each costs
@@ -185,10 +188,12 @@ class VisionPipeline:
         self.scale_estimator = ScaleEstimator.from_config(config)
         self.target_estimator = TargetEstimator(config.camera_model, config.vision)
         self.keypoints = KeypointTriangulator(config.camera_model)
-        self.footprint = TrackedCorners(config.camera_model)
+        self.footprint = TrackedCorners(config.camera_model, min_interval_s=_CORNER_INTERVAL_S)
         # The same corner mapping on the target itself: its label gives many more corners than
         # SIFT keeps as inliers.
-        self.target_corners = TrackedCorners(config.camera_model, max_tracks=30, min_distance_px=3)
+        self.target_corners = TrackedCorners(
+            config.camera_model, max_tracks=30, min_distance_px=3, min_interval_s=_CORNER_INTERVAL_S
+        )
         self._layer_cache: tuple[np.ndarray | None, PanelLayers | None] = (None, None)
         self._sonar_in_camera = invert(self.arm.mounts["camera"]) @ self.arm.mounts["sonar"]
         self._joint_history = JointHistory()
@@ -440,6 +445,8 @@ class VisionPipeline:
 
     def footprint_step(self, frame: Frame, pose: CameraPose) -> None:
         """Follow the corners around the sonar footprint into this frame."""
+        if not self.footprint.due(frame.stamp_s):
+            return
         usable = pose.pose_cw is not None and pose.quality == "good"
         units = self._units(pose)
         foot_px = None
@@ -454,7 +461,9 @@ class VisionPipeline:
                 # Corners are wanted within a few footprint radii of where the echo comes from.
                 half_px = _FOOTPRINT_WINDOW * _FOOT_RADIUS_M * units * self.config.camera_model.fx
                 half_px /= float(foot[2])
-        self.footprint.update(self._gray(frame), pose.pose_cw if usable else None, foot_px, half_px)
+        gray = self._gray(frame)
+        pose_cw = pose.pose_cw if usable else None
+        self.footprint.update(gray, pose_cw, foot_px, half_px, frame.stamp_s)
 
     def echo_step(self, pose: CameraPose, stamp_s: float) -> tuple[np.ndarray, float] | None:
         """(normal, camera-to-surface distance in map units) where the sonar echo came from.
@@ -521,10 +530,10 @@ class VisionPipeline:
             ids = track.template_idx + _TEMPLATE_ID_STRIDE * track.template_version
             self.keypoints.add(ids, track.matched_px, pose_cw)
         frame = self._frame_history.get(target.seq)
-        if frame is not None:
+        if frame is not None and self.target_corners.due(frame.stamp_s):
             half_px = _TARGET_CORNER_WINDOW * self.config.vision.layer_radius_px
             self.target_corners.update(
-                self._gray(frame), pose_cw if good else None, track.pixel, half_px
+                self._gray(frame), pose_cw if good else None, track.pixel, half_px, frame.stamp_s
             )
         if scale is None:
             return None

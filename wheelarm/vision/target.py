@@ -450,10 +450,12 @@ class TrackedCorners:
         camera_model: CameraModelConfig,
         max_tracks: int = 40,
         min_distance_px: float = 5.0,
+        min_interval_s: float = 0.0,
     ) -> None:
         self._camera = camera_model
         self._max_tracks = max_tracks
         self._min_distance = min_distance_px
+        self._min_interval_s = min_interval_s
         self._triangulator = KeypointTriangulator(camera_model)
         self._lock = threading.Lock()
         self.reset()
@@ -465,6 +467,7 @@ class TrackedCorners:
     def _reset(self) -> None:
         self._triangulator.reset()
         self._prev: np.ndarray | None = None
+        self._prev_stamp_s = -math.inf
         self._pts = np.empty((0, 2), dtype=np.float32)
         self._ids = np.empty(0, dtype=int)
         self._next_id = 0
@@ -473,17 +476,34 @@ class TrackedCorners:
     def tracks(self) -> int:
         return len(self._ids)
 
+    @property
+    def observations(self) -> int:
+        """Corner views recorded so far."""
+        return self._triangulator.observations
+
     def update(
         self,
         gray: np.ndarray,
         pose_cw: np.ndarray | None,
         foot_px: tuple[float, float] | None,
         half_window_px: float = 40.0,
+        stamp_s: float | None = None,
     ) -> None:
         """Follow the corners into ``gray``, top them up within ``half_window_px`` of
-        ``foot_px`` and record the views."""
+        ``foot_px`` and record the views; a frame stamped ``stamp_s`` that is not `due` is
+        skipped."""
         with self._lock:
+            if stamp_s is not None:
+                if stamp_s - self._prev_stamp_s < self._min_interval_s:
+                    return
+                self._prev_stamp_s = stamp_s
             self._update(gray, pose_cw, foot_px, half_window_px)
+
+    def due(self, stamp_s: float) -> bool:
+        """Whether a frame stamped ``stamp_s`` is followed: at least ``min_interval_s`` after
+        the last one (LK bridges the gap; the triangulation needs no more views)."""
+        with self._lock:
+            return stamp_s - self._prev_stamp_s >= self._min_interval_s
 
     def _update(
         self,
