@@ -337,12 +337,17 @@ def test_a_refresh_takes_the_frame_own_keypoints_and_redetection_still_works(
         assert result.tracked, f"lost at frame {k}"
         truth = project(hk, [(bx, by)])[0]
         assert np.linalg.norm(np.subtract(result.pixel, truth)) < 2.5
-        if tracker.template is not None and tracker.template.version != version:
-            refresh_passes.append(passes[-1])
+        template = tracker.template
+        if template is not None and template.version != version:
+            # Grown past the ROI: too few keypoints in the ROI's own square.
+            extent = np.ptp(template.roi_corners_px, axis=0).max()
+            grown = template.side_px > max(extent, VisionConfig().roi_size_px) + 1e-6
+            refresh_passes.append((passes[-1], grown))
     assert len(refresh_passes) >= 3, "the template was not refreshed while approaching"
-    # A refresh needs a pass of its own only when the new template must grow beyond the window.
-    # (The last refresh's fit depends on RANSAC's draws: 2 or 3 of the 4 take one pass.)
-    assert refresh_passes.count(1) >= len(refresh_passes) / 2, f"SIFT passes: {passes}"
+    # A refresh needs a pass of its own only when the new template must grow beyond the ROI's
+    # square (how often depends on RANSAC's draws and OpenCV's version).
+    assert all(n == 1 or grown for n, grown in refresh_passes), refresh_passes
+    assert any(n == 1 for n, _ in refresh_passes), refresh_passes
     assert max(passes) <= 2, f"SIFT passes per frame: {passes}"
 
     far = view(-60, 40, 0.45 * 1.05**25, 0.05)
