@@ -8,7 +8,6 @@ import numpy as np
 
 from wheelarm.geometry import se3_exp
 from wheelarm.vision.ptam.camera import PinholeCamera
-from wheelarm.vision.ptam.lie import projection_jacobians
 
 _TUKEY_C = 4.685
 _MAD_TO_SIGMA = 1.4826
@@ -40,30 +39,48 @@ def refine_pose(
     pose = pose_cw.copy()
     sigma = sigma_min_px
     done = 0
-    err = np.full(points.shape[0], np.inf)
-    if points.shape[0] < 3:
+    n = points.shape[0]
+    err = np.full(n, np.inf)
+    if n < 3:
         return PoseFit(pose, err, sigma, 0)
+    fx, fy = camera.fx, camera.fy
+    # u and v rows of the Jacobian d(pixel)/d(left twist) stacked (2N, 6), and the residuals.
+    jac = np.zeros((2 * n, 6))
+    ju, jv = jac[:n], jac[n:]
     for _ in range(iterations):
         pc = points @ pose[:3, :3].T + pose[:3, 3]
         front = pc[:, 2] > 1e-6
-        px, _ = camera.project_ideal(pc)
-        res = px - measured_px
-        err = np.where(front, np.linalg.norm(res, axis=1), np.inf)
+        if not front.all():
+            pc = np.where(front[:, None], pc, 1.0)
+        inv_z = 1.0 / pc[:, 2]
+        xz, yz = pc[:, 0] * inv_z, pc[:, 1] * inv_z
+        res = np.concatenate(
+            (fx * xz + camera.cx - measured_px[:, 0], fy * yz + camera.cy - measured_px[:, 1])
+        )
+        err = np.where(front, np.hypot(res[:n], res[n:]), np.inf)
         finite = err[np.isfinite(err)]
         if finite.size < 3:
             break
-        sigma = max(_MAD_TO_SIGMA * float(np.median(finite)), sigma_min_px)
-        c = _TUKEY_C * sigma
-        ratio = np.where(front, err / c, 1.0)
+        sigma = max(_MAD_TO_SIGMA * _median(finite), sigma_min_px)
+        ratio = err / (_TUKEY_C * sigma)
         w = np.where(ratio < 1.0, (1.0 - ratio * ratio) ** 2, 0.0)
         if np.count_nonzero(w) < 3:
             break
-        _, jac = projection_jacobians(np.where(front[:, None], pc, 1.0), camera.fx, camera.fy)
-        # Stacked rows (2N, 6): one matrix product each instead of a per-point sum.
-        rows = jac.reshape(-1, 6)
-        wrows = (jac * w[:, None, None]).reshape(-1, 6)
-        hess = wrows.T @ rows
-        grad = wrows.T @ np.where(front[:, None], res, 0.0).reshape(-1)
+        # For X_c <- exp(ξ) X_c, d(X_c)/d(v, ω) = [I | -[X_c]x], through the projection.
+        ju[:, 0] = fx * inv_z
+        ju[:, 2] = -fx * xz * inv_z
+        ju[:, 3] = -fx * xz * yz
+        ju[:, 4] = fx * (1.0 + xz * xz)
+        ju[:, 5] = -fx * yz
+        jv[:, 1] = fy * inv_z
+        jv[:, 2] = -fy * yz * inv_z
+        jv[:, 3] = -fy * (1.0 + yz * yz)
+        jv[:, 4] = fy * xz * yz
+        jv[:, 5] = fy * xz
+        weights = np.concatenate((w, w))
+        wjac = jac * weights[:, None]
+        hess = wjac.T @ jac
+        grad = wjac.T @ res
         try:
             step = -np.linalg.solve(hess + 1e-9 * np.eye(6), grad)
         except np.linalg.LinAlgError:
@@ -76,3 +93,10 @@ def refine_pose(
     px, z = camera.project_ideal(pc)
     err = np.where(z > 1e-6, np.linalg.norm(px - measured_px, axis=1), np.inf)
     return PoseFit(pose, err, sigma, done)
+
+
+def _median(values: np.ndarray) -> float:
+    """np.median without its overhead (it runs every iteration)."""
+    ordered = np.sort(values)
+    half = len(ordered) // 2
+    return 0.5 * float(ordered[(len(ordered) - 1) // 2] + ordered[half])
