@@ -12,6 +12,7 @@ import numpy as np
 
 from wheelarm.config import VisionConfig
 from wheelarm.vision import cvcompat
+from wheelarm.vision.fast_median import fast_median
 
 # The template grows from the ROI in these steps (relative side) until it holds enough
 # keypoints: a touch on a plain button centre still gets its ring, label and the plate around.
@@ -416,13 +417,6 @@ def _loo_residuals(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return resid / np.maximum(1.0 - leverage, 1e-3)
 
 
-def _median(values: np.ndarray) -> float:
-    """np.median without its overhead (a few dozen values, several times a frame)."""
-    ordered = np.sort(values)
-    n = len(ordered)
-    return 0.5 * float(ordered[(n - 1) // 2] + ordered[n // 2])
-
-
 def _fit_robust(
     src: np.ndarray, dst: np.ndarray, homography: np.ndarray, tol_px: float, anchor: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -435,7 +429,7 @@ def _fit_robust(
     mask = np.ones(len(src), dtype=bool)
     if len(src) >= 8:
         loo = _loo_residuals(src, dst)
-        sigma = max(_MIN_RESIDUAL_SIGMA_PX, 1.4826 * _median(loo))
+        sigma = max(_MIN_RESIDUAL_SIGMA_PX, 1.4826 * fast_median(loo))
         trimmed = loo <= max(3.0 * sigma, _LOO_MIN_PX)
         if trimmed.sum() >= 6:
             mask = trimmed
@@ -444,7 +438,7 @@ def _fit_robust(
         model = _select_model(src[mask], dst[mask], homography, anchor)
         proj = cv2.perspectiveTransform(src.reshape(-1, 1, 2), model).reshape(-1, 2)
         res = np.linalg.norm(proj - dst, axis=1)
-        sigma = max(_MIN_RESIDUAL_SIGMA_PX, 1.4826 * _median(res[mask]))
+        sigma = max(_MIN_RESIDUAL_SIGMA_PX, 1.4826 * fast_median(res[mask]))
         new_mask = mask & (res <= min(tol_px, 3.0 * sigma))
         if new_mask.sum() < 4 or np.array_equal(new_mask, mask):
             break

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from wheelarm.geometry import se3_exp
+from wheelarm.vision.fast_median import fast_median
 from wheelarm.vision.ptam.camera import PinholeCamera
 
 _TUKEY_C = 4.685
@@ -61,7 +62,7 @@ def refine_pose(
         finite = err[np.isfinite(err)]
         if finite.size < 3:
             break
-        sigma = max(_MAD_TO_SIGMA * _median(finite), sigma_min_px)
+        sigma = max(_MAD_TO_SIGMA * fast_median(finite), sigma_min_px)
         ratio = err / (_TUKEY_C * sigma)
         w = np.where(ratio < 1.0, (1.0 - ratio * ratio) ** 2, 0.0)
         if np.count_nonzero(w) < 3:
@@ -93,10 +94,3 @@ def refine_pose(
     px, z = camera.project_ideal(pc)
     err = np.where(z > 1e-6, np.linalg.norm(px - measured_px, axis=1), np.inf)
     return PoseFit(pose, err, sigma, done)
-
-
-def _median(values: np.ndarray) -> float:
-    """np.median without its overhead (it runs every iteration)."""
-    ordered = np.sort(values)
-    half = len(ordered) // 2
-    return 0.5 * float(ordered[(len(ordered) - 1) // 2] + ordered[half])
