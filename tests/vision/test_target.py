@@ -371,3 +371,32 @@ def test_tracked_corners_follow_every_other_frame_at_a_minimum_interval() -> Non
     pts = corners.points()
     assert len(pts) >= 10
     assert np.max(np.abs(pts[:, 2] - 0.3)) < 0.0005
+
+
+def test_a_reset_from_another_thread_waits_for_a_read_in_progress(monkeypatch) -> None:
+    """A new touch resets the keypoint sums from the event loop while the target stage reads
+    them in its thread; the reset used to land mid-read and crash the stage (IndexError)."""
+    import threading
+
+    import wheelarm.vision.target as target_module
+
+    model = CameraModelConfig()
+    pts = np.column_stack([np.linspace(-0.05, 0.05, 10), np.zeros(10), np.full(10, 0.3)])
+    tri = KeypointTriangulator(model)
+    for pose in sweep_poses(10, 0.03):
+        tri.add(np.arange(10), project_points(pts @ pose[:3, :3].T + pose[:3, 3], model), pose)
+    resetter = threading.Thread(target=tri.reset)
+    real_solve = np.linalg.solve
+
+    def solve_with_a_reset_racing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        resetter.start()
+        resetter.join(timeout=0.05)  # unguarded, the reset is done by now
+        return real_solve(a, b)
+
+    monkeypatch.setattr(target_module.np.linalg, "solve", solve_with_a_reset_racing)
+    found, idx = tri.points()
+    monkeypatch.setattr(target_module.np.linalg, "solve", real_solve)
+    resetter.join()
+    np.testing.assert_allclose(found, pts[idx], atol=1e-6)
+    assert len(idx) == 10
+    assert len(tri.points()[1]) == 0  # and the reset did happen, after the read

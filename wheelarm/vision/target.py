@@ -358,9 +358,16 @@ class KeypointTriangulator:
         self._min_views = min_views
         self._min_spread = math.radians(min_spread_deg)
         self._max_error = max_error_px / camera_model.fx
+        # A new touch resets the sums from the event loop while a vision stage may be adding
+        # or reading them in its thread: a read must never see half of a reset.
+        self._lock = threading.Lock()
         self.reset()
 
     def reset(self) -> None:
+        with self._lock:
+            self._reset()
+
+    def _reset(self) -> None:
         # Per keypoint: Σ P, Σ P·C, Σ Cᵀ·P·C, Σ C and the view count, with P = I − d·dᵀ the
         # projector perpendicular to a ray of direction d from centre C.
         self._a = np.zeros((0, 3, 3))
@@ -395,6 +402,12 @@ class KeypointTriangulator:
         centre = -rot.T @ np.asarray(pose_cw[:3, 3], dtype=float)
         proj = np.eye(3)[None] - dirs[:, :, None] * dirs[:, None, :]
         pc = proj @ centre
+        with self._lock:
+            self._accumulate(idx, proj, pc, centre)
+
+    def _accumulate(
+        self, idx: np.ndarray, proj: np.ndarray, pc: np.ndarray, centre: np.ndarray
+    ) -> None:
         self._grow(int(idx.max()) + 1)
         if np.unique(idx).size == idx.size:
             # One view per keypoint (the usual case): plain indexed sums, much faster.
@@ -413,6 +426,10 @@ class KeypointTriangulator:
 
     def points(self) -> tuple[np.ndarray, np.ndarray]:
         """(M, 3) triangulated map points and their keypoint indices (well-conditioned only)."""
+        with self._lock:
+            return self._points()
+
+    def _points(self) -> tuple[np.ndarray, np.ndarray]:
         views = self._views
         ok = views >= self._min_views
         if not ok.any():
