@@ -49,7 +49,7 @@ _EXTRAPOLATION_PENALTY = 5.0
 # With the arm's motion predicting where each template keypoint will be, descriptors are only
 # computed for window keypoints near one: the others cannot be its match. The radius follows
 # how far off the last prediction was (this factor of its worst inlier plus a pixel), within
-# these bounds (px); a prediction off by more loses the target and the whole window is searched.
+# these bounds (px); when a prediction off by more loses the target, the whole window is searched.
 _PREDICTED_RADIUS_MIN_PX = 4.0
 _PREDICTED_RADIUS_MAX_PX = 8.0
 _PREDICTED_RADIUS_FACTOR = 1.5
