@@ -368,6 +368,7 @@ def test_tracked_corners_follow_every_other_frame_at_a_minimum_interval() -> Non
         assert (corners.observations > before) == due, k
         followed += due
     assert followed == 20
+    assert corners.due(0.0)  # stamps that go back are a new time base, not 40 frames to skip
     pts = corners.points()
     assert len(pts) >= 10
     assert np.max(np.abs(pts[:, 2] - 0.3)) < 0.0005

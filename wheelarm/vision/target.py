@@ -511,16 +511,21 @@ class TrackedCorners:
         skipped."""
         with self._lock:
             if stamp_s is not None:
-                if stamp_s - self._prev_stamp_s < self._min_interval_s:
+                if not self._due(stamp_s):
                     return
                 self._prev_stamp_s = stamp_s
             self._update(gray, pose_cw, foot_px, half_window_px)
 
     def due(self, stamp_s: float) -> bool:
         """Whether a frame stamped ``stamp_s`` is followed: at least ``min_interval_s`` after
-        the last one (LK bridges the gap; the triangulation needs no more views)."""
+        the last one (LK bridges the gap; the triangulation needs no more views), or earlier
+        than it (a new time base)."""
         with self._lock:
-            return stamp_s - self._prev_stamp_s >= self._min_interval_s
+            return self._due(stamp_s)
+
+    def _due(self, stamp_s: float) -> bool:
+        gap = stamp_s - self._prev_stamp_s
+        return gap >= self._min_interval_s or gap < 0
 
     def _update(
         self,
