@@ -9,6 +9,7 @@ import numpy as np
 from wheelarm.geometry import se3_exp
 from wheelarm.vision.fast_median import fast_median
 from wheelarm.vision.ptam.camera import PinholeCamera
+from wheelarm.vision.ptam.lie import projection_jacobians
 
 _TUKEY_C = 4.685
 _MAD_TO_SIGMA = 1.4826
@@ -45,9 +46,6 @@ def refine_pose(
     if n < 3:
         return PoseFit(pose, err, sigma, 0)
     fx, fy = camera.fx, camera.fy
-    # u and v rows of the Jacobian d(pixel)/d(left twist) stacked (2N, 6), and the residuals.
-    jac = np.zeros((2 * n, 6))
-    ju, jv = jac[:n], jac[n:]
     for _ in range(iterations):
         pc = points @ pose[:3, :3].T + pose[:3, 3]
         front = pc[:, 2] > 1e-6
@@ -67,20 +65,11 @@ def refine_pose(
         w = np.where(ratio < 1.0, (1.0 - ratio * ratio) ** 2, 0.0)
         if np.count_nonzero(w) < 3:
             break
-        # For X_c <- exp(ξ) X_c, d(X_c)/d(v, ω) = [I | -[X_c]x], through the projection.
-        ju[:, 0] = fx * inv_z
-        ju[:, 2] = -fx * xz * inv_z
-        ju[:, 3] = -fx * xz * yz
-        ju[:, 4] = fx * (1.0 + xz * xz)
-        ju[:, 5] = -fx * yz
-        jv[:, 1] = fy * inv_z
-        jv[:, 2] = -fy * yz * inv_z
-        jv[:, 3] = -fy * (1.0 + yz * yz)
-        jv[:, 4] = fy * xz * yz
-        jv[:, 5] = fy * xz
-        weights = np.concatenate((w, w))
-        wjac = jac * weights[:, None]
-        hess = wjac.T @ jac
+        _, jac = projection_jacobians(pc, fx, fy)
+        # Stacked rows (2N, 6), u rows then v rows as the residuals: one product each.
+        rows = np.concatenate((jac[:, 0], jac[:, 1]))
+        wjac = rows * np.concatenate((w, w))[:, None]
+        hess = wjac.T @ rows
         grad = wjac.T @ res
         try:
             step = -np.linalg.solve(hess + 1e-9 * np.eye(6), grad)
