@@ -409,19 +409,11 @@ class KeypointTriangulator:
         self, idx: np.ndarray, proj: np.ndarray, pc: np.ndarray, centre: np.ndarray
     ) -> None:
         self._grow(int(idx.max()) + 1)
-        if np.unique(idx).size == idx.size:
-            # One view per keypoint (the usual case): plain indexed sums, much faster.
-            self._a[idx] += proj
-            self._b[idx] += pc
-            self._c[idx] += pc @ centre
-            self._centre_sum[idx] += centre
-            self._views[idx] += 1
-        else:
-            np.add.at(self._a, idx, proj)
-            np.add.at(self._b, idx, pc)
-            np.add.at(self._c, idx, pc @ centre)
-            np.add.at(self._centre_sum, idx, np.broadcast_to(centre, (len(idx), 3)))
-            np.add.at(self._views, idx, 1)
+        np.add.at(self._a, idx, proj)
+        np.add.at(self._b, idx, pc)
+        np.add.at(self._c, idx, pc @ centre)
+        np.add.at(self._centre_sum, idx, np.broadcast_to(centre, (len(idx), 3)))
+        np.add.at(self._views, idx, 1)
         self._count += len(idx)
 
     def points(self) -> tuple[np.ndarray, np.ndarray]:
