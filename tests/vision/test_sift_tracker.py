@@ -276,33 +276,41 @@ def test_follows_a_target_that_grows_past_the_sift_budget(scene) -> None:
     assert grown
 
 
-def test_a_failed_guided_refit_keeps_the_first_fit(scene, monkeypatch) -> None:
-    """When the re-fit on the guided matches finds no homography, tracking goes on with the
-    first fit's matches (it used to index them with the wrong mask and crash the stage)."""
+def test_guided_matches_count_only_within_the_ransac_tolerance_of_the_first_fit(
+    scene, monkeypatch
+) -> None:
+    """The guided matches replace the first fit's only as its inliers: a match the first
+    (RANSAC) fit puts farther off than the RANSAC tolerance never reaches the final fit."""
     texture, buttons = scene
     rng = np.random.default_rng(1)
     tracker = SiftTracker(VisionConfig())
+    tol = VisionConfig().ransac_reproj_px
     h0 = view(0, 0, 0.6, 0.0)
     bx, by, _ = buttons[4]
     touch = project(h0, [(bx, by)])[0]
     tracker.select(render(texture, h0, rng), (touch[0], touch[1]))
-    real = cv2.findHomography
-    refits = []
+    real = SiftTracker._guided_matches
+    planted: list[np.ndarray] = []
 
-    def no_refit(*args: object, **kwargs: object) -> object:
-        if kwargs.get("maxIters") == 500:  # the guided re-fit
-            refits.append(1)
-            return None, None
-        return real(*args, **kwargs)
+    def with_a_bad_match(self, template, homography, frame_pts, frame_desc):
+        t_idx, pixels, miss = real(self, template, homography, frame_pts, frame_desc)
+        # A template keypoint matched 1.5 tolerances from where the first fit puts it.
+        spare = np.setdiff1d(np.arange(len(template.points_px)), t_idx)[0]
+        at = cv2.perspectiveTransform(template.points_px[[spare]].reshape(-1, 1, 2), homography)
+        bad = at.reshape(2) + np.array([1.5 * tol, 0.0])
+        planted.append(bad)
+        return np.r_[t_idx, spare], np.vstack([pixels, bad]), np.r_[miss, 1.5 * tol]
 
-    monkeypatch.setattr(cv2, "findHomography", no_refit)
+    monkeypatch.setattr(SiftTracker, "_guided_matches", with_a_bad_match)
     for k in range(1, 6):
         hk = view(3.0 * k, -2.0 * k, 0.6, 0.0)
         result = tracker.track(render(texture, hk, rng))
         assert result.tracked, f"lost at frame {k}"
         truth = project(hk, [(bx, by)])[0]
-        assert np.linalg.norm(np.subtract(result.pixel, truth)) < 3.0
-    assert refits, "the guided re-fit path was not exercised"
+        assert np.linalg.norm(np.subtract(result.pixel, truth)) < 1.0
+        gap = np.linalg.norm(result.matched_px - planted[-1], axis=1)
+        assert gap.min() > 1e-6, f"the planted match was kept at frame {k}"
+        assert result.quality.inliers >= 2 * VisionConfig().min_inliers
 
 
 def test_a_refresh_takes_the_frame_own_keypoints_and_redetection_still_works(

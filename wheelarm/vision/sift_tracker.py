@@ -18,9 +18,9 @@ from wheelarm.vision.fast_median import fast_median
 # keypoints: a touch on a plain button centre still gets its ring, label and the plate around.
 _TEMPLATE_GROWTH = (1.0, 1.5, 2.0, 2.5)
 _TEMPLATE_MIN_FEATURES = 40
-# SIFT needs context around a keypoint for its descriptor; crops carry this margin (at 12 px
-# as many inliers as at 16, and SIFT's cost goes with the crop's area).
-_CROP_MARGIN_PX = 12
+# SIFT needs context around a keypoint for its descriptor; crops carry this margin (at 8 px
+# 3 % fewer inliers than at 16 on the pipeline bench, and SIFT's cost goes with the area).
+_CROP_MARGIN_PX = 8
 # Lower than OpenCV's 0.04 so the low-contrast brushed plate still yields keypoints; lower
 # still on a resampled image, whose finest details lose contrast (at half size this keeps as
 # many inliers as the full-size image gives).
@@ -829,9 +829,9 @@ class SiftTracker:
         homography: np.ndarray,
         frame_pts: np.ndarray,
         frame_desc: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """(template indices, frame pixels) matched near where the first homography puts each
-        template keypoint.
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(template indices, frame pixels, their distances from where the first homography puts
+        the template keypoints) matched near there.
 
         The ratio test against the whole template throws away keypoints on repeated structure
         (the rings of neighbouring buttons look alike); once the position is known, the
@@ -867,7 +867,8 @@ class SiftTracker:
         keep[by_dist[unique_first]] = True
         if keep.sum() < 4:
             return None
-        return t_idx[keep], frame_pts[f_idx[keep]]
+        t_idx, f_idx = t_idx[keep], f_idx[keep]
+        return t_idx, frame_pts[f_idx], np.linalg.norm(proj[t_idx] - frame_pts[f_idx], axis=1)
 
     def _match(
         self,
@@ -967,22 +968,13 @@ class SiftTracker:
             return replace(lost, quality=TrackQuality(tracked=False, matches=n_matches))
         inl = inlier_mask.ravel().astype(bool)
         guided = self._guided_matches(template, homography, frame_pts, descriptors)
-        if guided is not None and len(guided[0]) > int(inl.sum()):
-            g_tidx, g_dst = guided
-            g_src = template.points_px[g_tidx]
-            refined, refined_mask = cvcompat.find_homography(
-                g_src.reshape(-1, 1, 2),
-                g_dst.reshape(-1, 1, 2),
-                cv2.RANSAC,
-                self._vision.ransac_reproj_px,
-                max_iters=500,
-                confidence=0.995,
-            )
-            # Adopt the guided matches only with their own fit: a failed re-fit keeps the first
-            # fit's matches, whose inlier mask is the one that indexes them.
-            if refined is not None and refined_mask is not None:
-                homography, inl = refined, refined_mask.ravel().astype(bool)
-                src, dst, tidx = g_src, g_dst, g_tidx
+        if guided is not None:
+            g_tidx, g_dst, g_miss = guided
+            # The first fit is RANSAC's: it tells the guided matches' inliers as a second
+            # RANSAC would, and the robust fit below re-estimates the model from them.
+            g_inl = g_miss <= self._vision.ransac_reproj_px
+            if int(g_inl.sum()) > int(inl.sum()):
+                src, dst, tidx, inl = template.points_px[g_tidx], g_dst, g_tidx, g_inl
         homography, keep = _fit_robust(
             src[inl],
             dst[inl],
