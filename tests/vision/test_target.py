@@ -297,6 +297,33 @@ def test_keypoint_triangulation_recovers_points_from_a_sweep() -> None:
     assert np.median(err) < 0.0005 and err.max() < 0.002
 
 
+def test_keypoint_triangulation_read_every_frame_equals_one_read_at_the_end() -> None:
+    """A read solves only the keypoints seen since the previous one; the rest must be what a
+    read of all of them would give, including keypoints that turn bad after being good."""
+    rng = np.random.default_rng(16)
+    model = DISTORTED
+    pts = np.column_stack(
+        [rng.uniform(-0.05, 0.05, 40), rng.uniform(-0.04, 0.04, 40), rng.uniform(0.29, 0.31, 40)]
+    )
+    every, once = KeypointTriangulator(model), KeypointTriangulator(model)
+    for k, pose in enumerate(sweep_poses(30, 0.03)):
+        pix = project_points(pts @ pose[:3, :3].T + pose[:3, 3], model)
+        pix += rng.normal(0, 0.2, (40, 2))
+        if k >= 20:
+            pix[:5] += 30.0  # these jump to a look-alike late: good first, then inconsistent
+        seen = np.flatnonzero(rng.random(40) < 0.5)
+        every.add(seen, pix[seen], pose)
+        once.add(seen, pix[seen], pose)
+        found, idx = every.points()
+        if k == 19:
+            assert set(range(5)) <= set(idx.tolist())
+    found, idx = every.points()
+    expected, expected_idx = once.points()
+    np.testing.assert_array_equal(idx, expected_idx)
+    np.testing.assert_array_equal(found, expected)
+    assert not set(range(5)) & set(idx.tolist()) and len(idx) >= 30
+
+
 def test_keypoint_triangulation_needs_parallax_and_rejects_mismatches() -> None:
     rng = np.random.default_rng(15)
     model = CameraModelConfig()

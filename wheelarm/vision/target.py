@@ -151,9 +151,10 @@ def fit_plane(
         if np.array_equal(new_mask, mask):
             break
         mask = new_mask
-    if mask.sum() < 3:
-        return None
-    normal, offset = fit_plane_lsq(pts[mask])
+    else:  # the last refit changed the inliers: fit those
+        if mask.sum() < 3:
+            return None
+        normal, offset = fit_plane_lsq(pts[mask])
     if offset < 0:
         normal, offset = -normal, -offset
     inl = pts[mask]
@@ -344,7 +345,8 @@ class KeypointTriangulator:
     The map is sparse right at a button, but the SIFT keypoints of its label and ring are seen
     in every frame; with the camera poses of the exploratory motion they triangulate (midpoint
     least squares over all rays) onto the button's own surface. Only per-keypoint sums are
-    kept, so adding a frame and reading the points cost the same after a minute as at first.
+    kept, so adding a frame and reading the points cost the same after a minute as at first;
+    a read solves again only the keypoints seen since the last one.
     """
 
     def __init__(
@@ -376,6 +378,10 @@ class KeypointTriangulator:
         self._centre_sum = np.zeros((0, 3))
         self._views = np.zeros(0, dtype=int)
         self._count = 0
+        # Each keypoint's point depends on its own sums only: solved ones are kept until seen.
+        self._solved = np.zeros((0, 3))
+        self._good = np.zeros(0, dtype=bool)
+        self._stale = np.zeros(0, dtype=bool)
 
     @property
     def observations(self) -> int:
@@ -389,6 +395,9 @@ class KeypointTriangulator:
             self._c = np.concatenate([self._c, np.zeros(extra)])
             self._centre_sum = np.concatenate([self._centre_sum, np.zeros((extra, 3))])
             self._views = np.concatenate([self._views, np.zeros(extra, dtype=int)])
+            self._solved = np.concatenate([self._solved, np.zeros((extra, 3))])
+            self._good = np.concatenate([self._good, np.zeros(extra, dtype=bool)])
+            self._stale = np.concatenate([self._stale, np.zeros(extra, dtype=bool)])
 
     def add(self, keypoint_idx: np.ndarray, pixels: np.ndarray, pose_cw: np.ndarray) -> None:
         """Observations of keypoints ``keypoint_idx`` at raw ``pixels`` by camera ``pose_cw``."""
@@ -414,6 +423,7 @@ class KeypointTriangulator:
         np.add.at(self._c, idx, pc @ centre)
         np.add.at(self._centre_sum, idx, np.broadcast_to(centre, (len(idx), 3)))
         np.add.at(self._views, idx, 1)
+        self._stale[idx] = True
         self._count += len(idx)
 
     def points(self) -> tuple[np.ndarray, np.ndarray]:
@@ -422,18 +432,26 @@ class KeypointTriangulator:
             return self._points()
 
     def _points(self) -> tuple[np.ndarray, np.ndarray]:
-        views = self._views
-        ok = views >= self._min_views
-        if not ok.any():
-            return np.empty((0, 3)), np.empty(0, dtype=int)
-        cand = np.flatnonzero(ok)
-        a, b, n = self._a[cand], self._b[cand], views[cand].astype(float)
+        stale = np.flatnonzero(self._stale)
+        if stale.size:
+            self._stale[stale] = False
+            self._good[stale] = False
+            self._solve(stale)
+        good = np.flatnonzero(self._good)
+        return self._solved[good], good
+
+    def _solve(self, idx: np.ndarray) -> None:
+        """Solve keypoints ``idx`` from their sums; the well-conditioned ones become good."""
+        cand = idx[self._views[idx] >= self._min_views]
+        if cand.size == 0:
+            return
+        a, b, n = self._a[cand], self._b[cand], self._views[cand].astype(float)
         # √(λmin/n) is the RMS angle of the rays about their mean: the parallax available.
         spread = np.sqrt(np.maximum(np.linalg.eigvalsh(a)[:, 0], 0.0) / n)
         cond = spread >= self._min_spread
         cand, a, b, n = cand[cond], a[cond], b[cond], n[cond]
         if cand.size == 0:
-            return np.empty((0, 3)), np.empty(0, dtype=int)
+            return
         pts = np.linalg.solve(a, b[..., None])[..., 0]
         # Σ|P(X − C)|² = XᵀAX − 2Xᵀb + Σ CᵀPC: the rays' miss distances from the sums alone.
         miss_sq = np.einsum("ki,kij,kj->k", pts, a, pts) - 2 * np.einsum("ki,ki->k", pts, b)
@@ -441,7 +459,8 @@ class KeypointTriangulator:
         depth = np.linalg.norm(pts - self._centre_sum[cand] / n[:, None], axis=1)
         angle = np.sqrt(np.maximum(miss_sq, 0.0) / n) / np.maximum(depth, 1e-12)
         good = angle <= self._max_error
-        return pts[good], cand[good]
+        self._solved[cand[good]] = pts[good]
+        self._good[cand[good]] = True
 
 
 class TrackedCorners:
