@@ -487,3 +487,90 @@ def test_map_views_are_copies_and_inputs_are_checked(scenes: dict[int, PlanarSce
             ptam.track(np.zeros((240, 320), np.uint8), 2.0)
         with pytest.raises(ValueError, match="positive"):
             ptam.rescale(0.0)
+
+
+def record_passes(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """The LK pyramid levels of every tracking pass, in order."""
+    import wheelarm.vision.ptam.tracker as tracker_module
+
+    levels: list[int] = []
+    real = tracker_module.Tracker._track
+
+    def recorded(self, snap, gray, pose_pred, lk_levels):  # type: ignore[no-untyped-def]
+        levels.append(lk_levels)
+        return real(self, snap, gray, pose_pred, lk_levels)
+
+    monkeypatch.setattr(tracker_module.Tracker, "_track", recorded)
+    return levels
+
+
+def test_the_cheaper_passes_track_as_well_as_the_full_ones(
+    scenes: dict[int, PlanarScene], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two savings of the per-frame measurement: after a well-predicted frame LK starts a
+    pyramid level lower, and a reference warped for an earlier frame is used again while the
+    view's warp differs from it by about a translation. The poses match the full passes'."""
+    import cv2
+
+    import wheelarm.vision.ptam.measure as measure_module
+    import wheelarm.vision.ptam.tracker as tracker_module
+
+    levels = record_passes(monkeypatch)
+    warps = []
+    real_warp = cv2.warpPerspective
+
+    def counted_warp(*args: object, **kwargs: object) -> np.ndarray:
+        warps.append(1)
+        return real_warp(*args, **kwargs)
+
+    monkeypatch.setattr(measure_module.cv2, "warpPerspective", counted_warp)
+    n = 160
+    with Ptam(CAMERA, vision(), InlineExecutor()) as ptam:
+        cheap = run(ptam, scenes[2], wander, n, seed=2)
+    cheap_levels, cheap_warps = list(levels), len(warps)
+    monkeypatch.setattr(tracker_module, "_NEAR_PRIOR_PX", -1.0)
+    monkeypatch.setattr(tracker_module, "_REUSE_DISTORTION", 0.0)
+    levels.clear()
+    warps.clear()
+    with Ptam(CAMERA, vision(), InlineExecutor()) as ptam:
+        full = run(ptam, scenes[2], wander, n, seed=2)
+    top = vision().ptam.lk_levels
+    assert cheap_levels.count(top - 1) > 0.8 * (n - INIT_FRAMES) and set(levels) == {top}
+    assert cheap_warps < 0.8 * len(warps)
+    check_tracking(cheap, scenes[2])
+    for (a, truth), (b, _) in zip(cheap[INIT_FRAMES + 5 :], full[INIT_FRAMES + 5 :], strict=True):
+        assert a.pose_cw is not None and b.pose_cw is not None
+        gap = np.linalg.norm(camera_centre(a.pose_cw) - camera_centre(b.pose_cw))
+        assert gap < 0.002 * scenes[2].depth(truth)
+
+
+def test_a_lower_pass_that_fails_gets_the_whole_pyramid(
+    scenes: dict[int, PlanarScene], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """When the lower pass does not track GOOD (LK found nothing at its levels: a prediction
+    beyond its reach), the whole pyramid is tried on the same frame and tracks it GOOD."""
+    import wheelarm.vision.ptam.measure as measure_module
+
+    levels = record_passes(monkeypatch)
+    full = vision().ptam.lk_levels
+    real = measure_module.PointMeasurer.measure
+    failing = {"on": False}
+
+    def measure(self, snap, target, pose_cw, index, levels=None, exclude_kf=None):  # type: ignore[no-untyped-def]
+        found = real(self, snap, target, pose_cw, index, levels, exclude_kf)
+        if failing["on"] and levels == full - 1:
+            return measure_module.Measurements(found.index, found.raw_px, np.zeros_like(found.ok))
+        return found
+
+    monkeypatch.setattr(measure_module.PointMeasurer, "measure", measure)
+    fail_at = 100
+    with Ptam(CAMERA, vision(), InlineExecutor()) as ptam:
+        for i, pose, image in frames(scenes[1], wander, fail_at + 2, seed=1):
+            failing["on"] = i == fail_at
+            before = len(levels)
+            result = ptam.track(image, i / 30.0, pose)
+            if i == fail_at - 1:
+                assert result.quality == Quality.GOOD and levels[before:] == [full - 1]
+            if i == fail_at:
+                assert levels[before:] == [full - 1, full]
+                assert result.quality == Quality.GOOD

@@ -18,7 +18,7 @@ from wheelarm.vision.ptam.map import (
     rescaled_snapshot,
     similarity_pose_cw,
 )
-from wheelarm.vision.ptam.measure import apply_homography, plane_homography
+from wheelarm.vision.ptam.measure import apply_homography, distortion, plane_homography
 from wheelarm.vision.ptam.pose import refine_pose
 from wheelarm.vision.ptam.triangulation import triangulate
 
@@ -79,6 +79,26 @@ def test_plane_homography_maps_plane_points_between_views() -> None:
     b = random_pose(rng, 0.05, 0.05)
     h = plane_homography(CAM, a, b, normal, d)
     assert np.allclose(apply_homography(h, project(a, pts)), project(b, pts), atol=1e-6)
+
+
+def test_distortion_is_how_far_a_homography_is_from_a_translation() -> None:
+    """J − I of the homography, largest entry over the image, against finite differences."""
+    width, height = 640, 480
+    assert distortion(np.array([[1.0, 0, 12.5], [0, 1.0, -7.0], [0, 0, 1.0]]), width, height) == 0
+    scaled = np.diag([1.01, 1.01, 1.0])
+    assert distortion(scaled, width, height) == pytest.approx(0.01)
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        h = np.eye(3) + rng.normal(0, [[1e-2, 1e-2, 1.0], [1e-2, 1e-2, 1.0], [1e-5, 1e-5, 0]])
+        worst = 0.0
+        for x, y in [(0, 0), (width, 0), (0, height), (width, height)]:
+            step = 1e-3
+            at = np.array([[x, y], [x + step, y], [x, y + step]], dtype=float)
+            moved = apply_homography(h, at)
+            jac = np.column_stack([(moved[1] - moved[0]) / step, (moved[2] - moved[0]) / step])
+            worst = max(worst, float(np.max(np.abs(jac - np.eye(2)))))
+        assert distortion(h, width, height) == pytest.approx(worst, rel=1e-4, abs=1e-7)
+        assert distortion(3.0 * h, width, height) == pytest.approx(worst, rel=1e-4, abs=1e-7)
 
 
 def test_triangulation_recovers_points_and_flags_bad_ones() -> None:

@@ -63,12 +63,37 @@ def reference_order(snap: MapSnapshot, pose_cw: np.ndarray) -> np.ndarray:
     return np.argsort(dist + angle, kind="stable")
 
 
+def distortion(h: np.ndarray, width: int, height: int) -> float:
+    """How far ``h`` is from a translation locally: the largest entry of J − I, J its Jacobian,
+    over the image's corners (a homography's Jacobian is most extreme at the border)."""
+    h = h / h[2, 2]
+    corners = np.array([[0.0, 0.0], [width, 0.0], [0.0, height], [width, height]])
+    w = corners @ h[2, :2] + 1.0
+    mapped = (corners @ h[:2, :2].T + h[:2, 2]) / w[:, None]
+    # J = (A − f(p)·gᵀ) / (g·p + 1) for h = [[A, t], [gᵀ, 1]].
+    jac = (h[None, :2, :2] - mapped[:, :, None] * h[None, None, 2, :2]) / w[:, None, None]
+    return float(np.max(np.abs(jac - np.eye(2))))
+
+
+@dataclass(frozen=True)
+class _Warp:
+    """A reference keyframe warped into some view."""
+
+    image: np.ndarray  # the keyframe's image it came from
+    homography: np.ndarray  # keyframe raw pixels → warped pixels
+    warped: np.ndarray
+
+
 class PointMeasurer:
     """Finds projected map points in a new image around their predicted positions.
 
     A reference keyframe that would cover fewer than ``min_ref_points`` of the points is
     skipped: warping a whole keyframe and building both LK pyramids for a handful of points
     costs as much as a full pass (those points are then not attempted).
+
+    With ``reuse_distortion`` > 0 a reference's warp is kept and used again while the warp the
+    new view needs differs from it by about a translation: LK finds the translation, and a
+    patch distorted by less than this (J − I, per axis) looks the same.
     """
 
     def __init__(
@@ -79,6 +104,7 @@ class PointMeasurer:
         max_error: float,
         max_refs: int = 2,
         min_ref_points: int = 1,
+        reuse_distortion: float = 0.0,
     ) -> None:
         self.camera = camera
         self.window = (window_px, window_px)
@@ -87,6 +113,8 @@ class PointMeasurer:
         self.max_refs = max_refs
         self.min_ref_points = min_ref_points
         self.criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 0.03)
+        self.reuse_distortion = reuse_distortion
+        self._warps: dict[int, _Warp] = {}
 
     def measure(
         self,
@@ -122,13 +150,11 @@ class PointMeasurer:
                 continue  # a later reference may still cover them
             remaining = remaining[~covered]
             h = plane_homography(cam, kf.pose_cw, pose_cw, snap.plane_n, snap.plane_d)
-            warped = cv2.warpPerspective(
-                kf.image, h, (cam.width, cam.height), flags=cv2.INTER_LINEAR
-            )
-            src = apply_homography(h, ref_raw[covered]).astype(np.float32)
+            warp = self._warp(kf.id, kf.image, h)
+            src = apply_homography(warp.homography, ref_raw[covered]).astype(np.float32)
             guess = pred_raw[sel].astype(np.float32)
             found, status, err = cv2.calcOpticalFlowPyrLK(
-                warped,
+                warp.warped,
                 target,
                 src.reshape(-1, 1, 2),
                 guess.reshape(-1, 1, 2).copy(),
@@ -146,3 +172,21 @@ class PointMeasurer:
         if not out_idx:
             return Measurements(np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0, bool))
         return Measurements(np.concatenate(out_idx), np.vstack(out_px), np.concatenate(out_ok))
+
+    def _warp(self, keyframe_id: int, image: np.ndarray, h: np.ndarray) -> _Warp:
+        """Keyframe ``image`` warped by about ``h``: the kept warp when it is close enough."""
+        kept = self._warps.get(keyframe_id)
+        if kept is not None and kept.image is image:
+            change = h @ np.linalg.inv(kept.homography)
+            if distortion(change, self.camera.width, self.camera.height) <= self.reuse_distortion:
+                return kept
+        warped = cv2.warpPerspective(
+            image, h, (self.camera.width, self.camera.height), flags=cv2.INTER_LINEAR
+        )
+        warp = _Warp(image, h, warped)
+        if self.reuse_distortion > 0:
+            self._warps = {k: v for k, v in self._warps.items() if k != keyframe_id}
+            self._warps[keyframe_id] = warp
+            while len(self._warps) > self.max_refs:
+                del self._warps[next(iter(self._warps))]
+        return warp

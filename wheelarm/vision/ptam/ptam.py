@@ -120,6 +120,7 @@ class Ptam:
         self._lost_frames = 0
         self._good_streak = 0
         self._frames_since_kf = 0
+        self._prior_error_px: float | None = None  # how far off the last prediction was
         self._attempted = np.zeros(0, np.int64)
         self._found = np.zeros(0, np.int64)
 
@@ -225,7 +226,7 @@ class Ptam:
         self, snap: MapSnapshot, gray: np.ndarray, stamp_s: float, prior: np.ndarray | None
     ) -> TrackResult:
         pred = self._predict(stamp_s, prior, snap)
-        outcome = self._tracker.track(snap, gray, pred)
+        outcome = self._tracker.track(snap, gray, pred, self._prior_error_px)
         relocalised = False
         if self._lost_frames >= self.cfg.lost_frames and outcome.quality != Quality.GOOD:
             guided = (
@@ -239,6 +240,9 @@ class Ptam:
         if outcome.quality == Quality.GOOD and self._lost_frames >= self.cfg.lost_frames:
             relocalised = True
         self._update_state(snap, outcome, stamp_s, prior, pred)
+        # A relocalised pose was measured from the relocaliser's guess, not from the prediction.
+        predicted_well = outcome.quality == Quality.GOOD and not relocalised
+        self._prior_error_px = outcome.prior_error_px if predicted_well else None
         keyframe = self._maybe_keyframe(snap, gray, outcome, stamp_s, prior)
         found = outcome.found_mask
         return TrackResult(

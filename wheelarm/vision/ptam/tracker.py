@@ -19,6 +19,13 @@ from wheelarm.vision.ptam.pose import refine_pose
 _REFINE_SHIFT_PX = 3.0
 # Per frame, a reference keyframe is only warped for at least this many points.
 _MIN_REF_POINTS = 10
+# A reference warped for an earlier frame serves this one while the two warps differ by less
+# than this distortion (J − I per axis): 0.03 px at the edge of the LK window.
+_REUSE_DISTORTION = 0.005
+# The pyramid's top level is for a prediction far off. When the last one was within this
+# (px), the first pass starts a level lower (LK's cost goes with the levels); the whole
+# pyramid is tried when that pass does not track GOOD.
+_NEAR_PRIOR_PX = 3.0
 
 
 class Quality(StrEnum):
@@ -43,6 +50,7 @@ class TrackOutcome:
     measured_mask: np.ndarray  # (n,) bool: the image search converged
     ideal_px: np.ndarray  # (n, 2) measurements, ideal pixels
     raw_px: np.ndarray  # (n, 2) measurements, raw pixels
+    prior_error_px: float | None = None  # median shift of the points from the predicted pose
 
 
 def _priority(ids: np.ndarray) -> np.ndarray:
@@ -63,6 +71,7 @@ class Tracker:
             cfg.lk_levels,
             cfg.lk_max_error,
             min_ref_points=_MIN_REF_POINTS,
+            reuse_distortion=_REUSE_DISTORTION,
         )
 
     def grade(self, found: int, attempted: int) -> Quality:
@@ -87,12 +96,33 @@ class Tracker:
             visible = np.sort(visible[order[: self.cfg.track_points]])
         return visible
 
-    def track(self, snap: MapSnapshot, gray: np.ndarray, pose_pred: np.ndarray) -> TrackOutcome:
-        """Measure the selected points from ``pose_pred`` (coarse to fine) and refine the pose."""
+    def track(
+        self,
+        snap: MapSnapshot,
+        gray: np.ndarray,
+        pose_pred: np.ndarray,
+        last_prior_error_px: float | None = None,
+    ) -> TrackOutcome:
+        """Measure the selected points from ``pose_pred`` (coarse to fine) and refine the pose.
+
+        ``last_prior_error_px``: how far off the previous frame's prediction was, if known.
+        """
+        levels = self.cfg.lk_levels
+        near = last_prior_error_px is not None and last_prior_error_px <= _NEAR_PRIOR_PX
+        if levels > 0 and near:
+            outcome = self._track(snap, gray, pose_pred, levels - 1)
+            if outcome.quality == Quality.GOOD:
+                return outcome
+        return self._track(snap, gray, pose_pred, levels)
+
+    def _track(
+        self, snap: MapSnapshot, gray: np.ndarray, pose_pred: np.ndarray, levels: int
+    ) -> TrackOutcome:
         idx = self.select(snap, pose_pred)
-        meas = self.measurer.measure(snap, gray, pose_pred, idx)
+        meas = self.measurer.measure(snap, gray, pose_pred, idx, levels=levels)
         ideal = self.camera.ideal_from_raw(meas.raw_px)
         pose, err = self._fit(snap, pose_pred, meas.index, ideal, meas.ok)
+        shift = None
         if err is not None and meas.index.size:
             shift = self._shift_px(snap.points[meas.index], pose_pred, pose)
             if shift > _REFINE_SHIFT_PX:
@@ -120,6 +150,7 @@ class Tracker:
             measured_mask=meas.ok,
             ideal_px=ideal,
             raw_px=meas.raw_px,
+            prior_error_px=shift,
         )
 
     def _fit(
