@@ -96,3 +96,14 @@ def test_drivers_with_a_bad_config_still_lists_then_reports_and_exits_2(
         assert len(rows[kind]) == len(entry_points(kind)), kind
         assert not any(line.startswith(" *") for line in rows[kind])
     assert "(config invalid: no driver marked as chosen)" in captured.out
+
+
+@pytest.mark.parametrize("value", ["0", "-3", "three"])
+def test_bench_trials_must_be_a_positive_count(
+    value: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        parse_args(["bench", "pipeline", "--trials", value])
+    assert exc.value.code == 2
+    assert f"argument --trials: '{value}'" in capsys.readouterr().err
+    assert parse_args(["bench", "pipeline", "--trials", "5"]).trials == 5

@@ -75,7 +75,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", parents=[common], help="benchmarks (simulator, lockstep)")
     bench.add_argument("which", choices=["accuracy", "pipeline", "task", "control"])
     bench.add_argument("--json", action="store_true", help="last line of output is one JSON object")
-    bench.add_argument("--trials", type=int, default=None, help="trials / samples (task, accuracy)")
+    bench.add_argument(
+        "--trials",
+        type=_positive_int,
+        default=None,
+        help="trials / samples (task, accuracy); timing rounds (pipeline, default 3)",
+    )
     bench.add_argument("--plot", default=None, metavar="PATH", help="accuracy: write a PNG")
     bench.add_argument(
         "--no-finger-calibration",
@@ -123,6 +128,16 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args = build_parser().parse_args(argv)
     args.overrides = [*args.overrides, *vars(args).pop("sub_overrides", [])]
     return args
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be at least 1")
+    return value
 
 
 def _grid(text: str) -> tuple[int, int]:
@@ -257,7 +272,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     elif args.which == "pipeline":
         from wheelarm.bench.pipeline import run_pipeline_bench
 
-        result = run_pipeline_bench(config)
+        result = run_pipeline_bench(config, rounds=args.trials or 3)
     else:
         from wheelarm.bench.task import run_task_bench
 

@@ -137,22 +137,42 @@ def percentiles_ms(samples: list[float]) -> dict[str, float | None]:
     return {"p50_ms": float(p50), "p95_ms": float(p95), "p99_ms": float(p99), "n": int(ms.size)}
 
 
-def run_pipeline_bench(config: Config, frames: int = 0) -> dict[str, Any]:
+def run_pipeline_bench(config: Config, frames: int = 0, rounds: int = 3) -> dict[str, Any]:
     """Record a touch, sweep and approach in the simulator, then replay it through the vision
     stages on one core, timing each stage, and time the paper's literal method on the same
     frames. ``frames`` (0 = all) limits the replay.
 
     ``baseline_fps`` is the paper's method: the same stages with full-frame SIFT + FLANN every
     frame in place of the windowed tracker; ``baseline_sift_only_fps`` that tracker alone.
+
+    Both are timed ``rounds`` times, back to back in each round, since the machine's speed
+    drifts; the result is the round with the median speedup (CPU time), every round's figures
+    in ``rounds``.
     """
+    if rounds < 1:
+        raise ValueError(f"rounds must be at least 1, not {rounds}")
     recording = asyncio.run(record(config))
     if frames:
         recording.frames = recording.frames[:frames]
+    results = []
     with one_core() as cores:
-        result = asyncio.run(replay(config, recording, stage_cpu=cores.stage))
-        full_frame_s, full_frame_cpu_s = _full_frame_times(config, recording, cores.stage)
-    result["cpu"] = cores.stage
-    result["other_cpu"] = cores.other
+        for _ in range(rounds):
+            result = asyncio.run(replay(config, recording, stage_cpu=cores.stage))
+            full_frame = _full_frame_times(config, recording, cores.stage)
+            results.append(_with_baseline(result, *full_frame))
+    for result in results:
+        result["cpu"] = cores.stage
+        result["other_cpu"] = cores.other
+    ordered = sorted(results, key=lambda r: r["cpu_time"]["speedup"] or 0.0)
+    chosen = ordered[(len(ordered) - 1) // 2]
+    chosen["rounds"] = [_round_summary(r) for r in results]
+    return chosen
+
+
+def _with_baseline(
+    result: dict[str, Any], full_frame_s: list[float], full_frame_cpu_s: list[float]
+) -> dict[str, Any]:
+    """A replay's result with the baseline's fps and the speedup over it added."""
     others_s = result.pop("other_stages_s")
     cpu_result = result["cpu_time"]
     cpu_others_s = cpu_result.pop("other_stages_s")
@@ -168,6 +188,19 @@ def run_pipeline_bench(config: Config, frames: int = 0) -> dict[str, Any]:
         fps, base = block["fps"], block["baseline_fps"]
         block["speedup"] = fps / base if fps and base else None
     return result
+
+
+def _round_summary(result: dict[str, Any]) -> dict[str, Any]:
+    cpu = result["cpu_time"]
+    return {
+        "fps": result["fps"],
+        "baseline_fps": result["baseline_fps"],
+        "speedup": result["speedup"],
+        "cpu_fps": cpu["fps"],
+        "cpu_baseline_fps": cpu["baseline_fps"],
+        "cpu_speedup": cpu["speedup"],
+        "cpu_p99_ms": cpu["total"]["p99_ms"],
+    }
 
 
 async def record(config: Config) -> Recording:
