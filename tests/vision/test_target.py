@@ -379,13 +379,15 @@ def test_tracked_corners_map_the_spot_they_follow() -> None:
     assert corners.tracks == 0 and len(corners.points()) == 0
 
 
-def test_tracked_corners_follow_every_other_frame_at_a_minimum_interval() -> None:
-    """At 30 fps with a 0.05 s interval every other frame is followed (half the LK cost);
-    LK bridges the doubled motion and the mapped corners are as precise."""
+def test_tracked_corners_follow_every_third_frame_at_the_pipelines_interval() -> None:
+    """At 30 fps with the pipeline's interval every third frame is followed (a third of the LK
+    cost); LK bridges the tripled motion and the mapped corners are as precise."""
+    from wheelarm.vision.pipeline import _CORNER_INTERVAL_S
+
     rng = np.random.default_rng(17)
     texture = cv2.GaussianBlur(rng.uniform(0, 255, (900, 1200)), (0, 0), 2.0).astype(np.uint8)
     texture = cv2.equalizeHist(texture)
-    corners = TrackedCorners(CameraModelConfig(), min_interval_s=0.05)
+    corners = TrackedCorners(CameraModelConfig(), min_interval_s=_CORNER_INTERVAL_S)
     followed = 0
     for k, pose in enumerate(sweep_poses(40, 0.03)):
         stamp_s = k / 30.0
@@ -394,7 +396,8 @@ def test_tracked_corners_follow_every_other_frame_at_a_minimum_interval() -> Non
         corners.update(render_plane(texture, pose, 0.3), pose, (320.0, 240.0), 40.0, stamp_s)
         assert (corners.observations > before) == due, k
         followed += due
-    assert followed == 20
+        assert due == (k % 3 == 0), k
+    assert followed == 14
     assert corners.due(0.0)  # stamps that go back are a new time base, not 40 frames to skip
     pts = corners.points()
     assert len(pts) >= 10

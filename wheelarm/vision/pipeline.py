@@ -59,9 +59,10 @@ _FOOTPRINT_WINDOW = 2.5
 _TEMPLATE_ID_STRIDE = 4096
 # Corners on the target are looked for this many layer radii around it.
 _TARGET_CORNER_WINDOW = 1.5
-# The footprint and target corners are followed at most this often (s): every other frame of
-# a 30 fps camera gives their triangulation views enough, at half the cost.
-_CORNER_INTERVAL_S = 0.05
+# The footprint and target corners are followed at most this often (s): every third frame of
+# a 30 fps camera (100 ms apart, 67 ms too soon) gives their triangulation views enough (the
+# accuracy bench's errors as with every other frame), at a third of the LK cost.
+_CORNER_INTERVAL_S = 0.09
 # A sonar reading is paired with the camera pose of a frame at most this far away in time (s).
 _MAX_POSE_AGE_S = 0.05
 # While the target is lost, full-frame re-detections start at most this often (s): each costs
