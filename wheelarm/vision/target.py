@@ -637,7 +637,12 @@ class TargetEstimator:
         mask = np.zeros(len(pts), dtype=bool)
         growth = _ROI_GROWTH[0]
         for growth in _ROI_GROWTH:
-            mask = ahead & points_in_polygon(pix, centre + (corners - centre) * growth)
+            mask[:] = False
+            polygon = centre + (corners - centre) * growth
+            # Only points in the polygon's bounding box can be inside it (most of the map is not).
+            lo, hi = polygon.min(axis=0), polygon.max(axis=0)
+            boxed = np.flatnonzero(ahead & np.all((pix >= lo) & (pix <= hi), axis=1))
+            mask[boxed[points_in_polygon(pix[boxed], polygon)]] = True
             if mask.sum() >= self._vision.min_plane_points:
                 break
         return mask, growth
