@@ -13,6 +13,9 @@ from wheelarm.vision.ptam.lie import projection_jacobians
 
 _TUKEY_C = 4.685
 _MAD_TO_SIGMA = 1.4826
+# A Gauss–Newton step this small (rad, map units) has converged: the next is ~100× smaller
+# again, and at arm's length 1e-5 moves a point by less than 0.01 px.
+_CONVERGED_STEP = 1e-5
 
 
 @dataclass(frozen=True)
@@ -77,7 +80,7 @@ def refine_pose(
             break
         pose = se3_exp(step) @ pose
         done += 1
-        if float(np.linalg.norm(step)) < 1e-6:
+        if float(np.linalg.norm(step)) < _CONVERGED_STEP:
             break
     pc = points @ pose[:3, :3].T + pose[:3, 3]
     px, z = camera.project_ideal(pc)
