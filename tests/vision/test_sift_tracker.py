@@ -438,3 +438,25 @@ def test_the_closed_form_fits_equal_general_least_squares() -> None:
         hat = affine_design @ np.linalg.pinv(affine_design.T @ affine_design) @ affine_design.T
         loo = resid / np.maximum(1.0 - np.diag(hat), 1e-3)
         assert np.allclose(_loo_residuals(src, dst), loo, rtol=1e-6, atol=1e-6)
+
+
+def test_approaching_with_the_arm_s_motion_keeps_the_target(scene) -> None:
+    """Eight approaches to 3.4× the touch's size, each template refreshed on the way: the target
+    is followed in (nearly) every frame. Templates cut with a thinner descriptor margin lost it
+    in 5 of these 200 frames."""
+    texture, buttons = scene
+    lost = 0
+    for seed in range(1, 9):
+        rng = np.random.default_rng(seed)
+        cv2.setRNGSeed(seed)
+        tracker = SiftTracker(VisionConfig())
+        bx, by, _ = buttons[seed % 4]
+        h0 = view(0, 0, 0.45, 0.0)
+        tracker.select(render(texture, h0, rng), tuple(project(h0, [(bx, by)])[0]))
+        for k in range(1, 26):
+            hk = view(0, 0, 0.45 * 1.05**k, 0.0)
+            result = tracker.track(render(texture, hk, rng), motion_hint_px=(0.0, 0.0))
+            truth = project(hk, [(bx, by)])[0]
+            if result.pixel is None or np.linalg.norm(np.subtract(result.pixel, truth)) > 6.0:
+                lost += 1
+    assert lost <= 1, f"lost in {lost} of 200 frames"

@@ -18,9 +18,12 @@ from wheelarm.vision.fast_median import fast_median
 # keypoints: a touch on a plain button centre still gets its ring, label and the plate around.
 _TEMPLATE_GROWTH = (1.0, 1.5, 2.0, 2.5)
 _TEMPLATE_MIN_FEATURES = 40
-# SIFT needs context around a keypoint for its descriptor; crops carry this margin (at 8 px
-# 3 % fewer inliers than at 16 on the pipeline bench, and SIFT's cost goes with the area).
-_CROP_MARGIN_PX = 8
+# SIFT needs context around a keypoint for its descriptor; crops carry this margin (at 12 px
+# as many inliers as at 16, and SIFT's cost goes with the crop's area). The box searched
+# around predicted keypoints carries less: a frame's edge descriptors are only matched, a
+# template's are kept (at 8 px for both, a synthetic approach lost the target 3× as often).
+_CROP_MARGIN_PX = 12
+_BOX_MARGIN_PX = 8
 # Lower than OpenCV's 0.04 so the low-contrast brushed plate still yields keypoints; lower
 # still on a resampled image, whose finest details lose contrast (at half size this keeps as
 # many inliers as the full-size image gives).
@@ -218,7 +221,7 @@ def _predicted_box(
 ) -> tuple[int, int, int, int]:
     """The part of ``window`` within the match radius plus SIFT's descriptor margin of the
     predicted keypoints' bounding box."""
-    pad = radius_px + _CROP_MARGIN_PX
+    pad = radius_px + _BOX_MARGIN_PX
     lo = predicted_px.min(axis=0) - pad
     hi = predicted_px.max(axis=0) + pad
     wx0, wy0, wx1, wy1 = window
