@@ -145,9 +145,11 @@ def run_pipeline_bench(config: Config, frames: int = 0, rounds: int = 3) -> dict
     ``baseline_fps`` is the paper's method: the same stages with full-frame SIFT + FLANN every
     frame in place of the windowed tracker; ``baseline_sift_only_fps`` that tracker alone.
 
-    Both are timed ``rounds`` times, back to back in each round, since the machine's speed
-    drifts; the result is the round with the median speedup (CPU time), every round's figures
-    in ``rounds``.
+    Both are timed ``rounds`` times, back to back in each round, and each is reported from its
+    fastest round, as timeit does: other load on the machine only ever slows a round (the
+    baseline's memory-bound full-frame SIFT by up to a third here). The stages' figures are
+    their fastest round's (CPU time), ``baseline_*`` the baseline's fastest round's, ``speedup``
+    the ratio of the two; every round's figures are in ``rounds``.
     """
     if rounds < 1:
         raise ValueError(f"rounds must be at least 1, not {rounds}")
@@ -163,9 +165,24 @@ def run_pipeline_bench(config: Config, frames: int = 0, rounds: int = 3) -> dict
     for result in results:
         result["cpu"] = cores.stage
         result["other_cpu"] = cores.other
-    ordered = sorted(results, key=lambda r: r["cpu_time"]["speedup"] or 0.0)
-    chosen = ordered[(len(ordered) - 1) // 2]
-    chosen["rounds"] = [_round_summary(r) for r in results]
+    return fastest_rounds(results)
+
+
+def fastest_rounds(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """The stages' fastest round (CPU time) with the baseline's fastest round's figures and the
+    speedup of the one over the other; every round's figures in ``rounds``."""
+    summaries = [_round_summary(r) for r in results]
+    chosen = max(results, key=lambda r: r["cpu_time"]["fps"] or 0.0)
+    fastest = max(results, key=lambda r: r["baseline_fps"] or 0.0)
+    for key in ("baseline_fps", "baseline_sift_only_fps", "baseline_sift"):
+        if key in fastest:
+            chosen[key] = fastest[key]
+    cpu_fastest = max(results, key=lambda r: r["cpu_time"]["baseline_fps"] or 0.0)
+    chosen["cpu_time"]["baseline_fps"] = cpu_fastest["cpu_time"]["baseline_fps"]
+    for block in (chosen, chosen["cpu_time"]):
+        fps, base = block["fps"], block["baseline_fps"]
+        block["speedup"] = fps / base if fps and base else None
+    chosen["rounds"] = summaries
     return chosen
 
 
