@@ -56,6 +56,12 @@ def transform_points(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ pose[:3, :3].T + pose[:3, 3]
 
 
+def cyclic_next(rows: np.ndarray) -> np.ndarray:
+    """Each row's successor, the first after the last: ``np.roll(rows, -1, axis=0)`` at a fifth
+    of its cost (polygon helpers call it dozens of times a frame)."""
+    return np.concatenate((rows[1:], rows[:1]))
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 

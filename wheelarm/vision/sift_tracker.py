@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 
 from wheelarm.config import VisionConfig
+from wheelarm.geometry import cyclic_next
 from wheelarm.vision import cvcompat
 from wheelarm.vision.fast_median import fast_median
 
@@ -259,15 +260,15 @@ def _clip_rect(
 
 
 def _convex(poly: np.ndarray) -> bool:
-    edges = np.roll(poly, -1, axis=0) - poly
-    nxt = np.roll(edges, -1, axis=0)
+    edges = cyclic_next(poly) - poly
+    nxt = cyclic_next(edges)
     cross = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
     return bool(np.all(cross > 0) or np.all(cross < 0))
 
 
 def _area(poly: np.ndarray) -> float:
-    x, y = poly[:, 0], poly[:, 1]
-    return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+    nxt = cyclic_next(poly)
+    return 0.5 * abs(float(poly[:, 0] @ nxt[:, 1] - poly[:, 1] @ nxt[:, 0]))
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from wheelarm.config import CameraModelConfig, VisionConfig
+from wheelarm.geometry import cyclic_next
 from wheelarm.vision import cvcompat
 
 # ROI growth steps (relative side) when too few map points fall inside the tracked ROI: the
@@ -316,7 +317,7 @@ def layer_at(
 def points_in_polygon(pixels: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     """Mask of (N, 2) pixels inside a convex polygon (M, 2), either winding."""
     poly = np.asarray(polygon, dtype=float).reshape(-1, 2)
-    edges = np.roll(poly, -1, axis=0) - poly
+    edges = cyclic_next(poly) - poly
     rel = pixels[:, None, :] - poly[None, :, :]
     cross = edges[None, :, 0] * rel[:, :, 1] - edges[None, :, 1] * rel[:, :, 0]
     return np.all(cross >= 0, axis=1) | np.all(cross <= 0, axis=1)
