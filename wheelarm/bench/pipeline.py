@@ -161,10 +161,9 @@ def run_pipeline_bench(config: Config, frames: int = 0, rounds: int = 3) -> dict
         for _ in range(rounds):
             result = asyncio.run(replay(config, recording, stage_cpu=cores.stage))
             full_frame = _full_frame_times(config, recording, cores.stage)
+            result["cpu"] = cores.stage
+            result["other_cpu"] = cores.other
             results.append(_with_baseline(result, *full_frame))
-    for result in results:
-        result["cpu"] = cores.stage
-        result["other_cpu"] = cores.other
     return fastest_rounds(results)
 
 
@@ -179,9 +178,7 @@ def fastest_rounds(results: list[dict[str, Any]]) -> dict[str, Any]:
             chosen[key] = fastest[key]
     cpu_fastest = max(results, key=lambda r: r["cpu_time"]["baseline_fps"] or 0.0)
     chosen["cpu_time"]["baseline_fps"] = cpu_fastest["cpu_time"]["baseline_fps"]
-    for block in (chosen, chosen["cpu_time"]):
-        fps, base = block["fps"], block["baseline_fps"]
-        block["speedup"] = fps / base if fps and base else None
+    _add_speedup(chosen, chosen["cpu_time"])
     chosen["rounds"] = summaries
     return chosen
 
@@ -201,10 +198,14 @@ def _with_baseline(
         result["baseline_sift_only_fps"] = 1.0 / mean_full_s
         result["baseline_sift"] = percentiles_ms(full_frame_s)
         cpu_result["baseline_fps"] = 1.0 / (float(np.mean(full_frame_cpu_s)) + cpu_others_s)
-    for block in (result, cpu_result):
+    _add_speedup(result, cpu_result)
+    return result
+
+
+def _add_speedup(*blocks: dict[str, Any]) -> None:
+    for block in blocks:
         fps, base = block["fps"], block["baseline_fps"]
         block["speedup"] = fps / base if fps and base else None
-    return result
 
 
 def _round_summary(result: dict[str, Any]) -> dict[str, Any]:

@@ -185,7 +185,7 @@ class PointMeasurer:
         )
         warp = _Warp(image, h, warped)
         if self.reuse_distortion > 0:
-            self._warps = {k: v for k, v in self._warps.items() if k != keyframe_id}
+            self._warps.pop(keyframe_id, None)  # re-inserted last: the oldest go first
             self._warps[keyframe_id] = warp
             while len(self._warps) > self.max_refs:
                 del self._warps[next(iter(self._warps))]
