@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import math
 from collections.abc import AsyncIterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +21,8 @@ from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
 from wheelarm.vision.pipeline import JointHistory, VisionPipeline, beam_foot
 from wheelarm.vision.scale import ScaleEstimator
+from wheelarm.vision.sift_tracker import TrackResult
+from wheelarm.vision.target import TargetEstimate
 
 CONFIG = Path(__file__).resolve().parents[2] / "config.yaml"
 
@@ -191,6 +193,39 @@ async def test_touch_sweep_and_hold_gives_a_metric_target(rig: Rig) -> None:
     assert pipeline.status()["target"]["tracking"]
     fresh = pipeline.target_cam.latest()
     assert fresh is not None and fresh.stamp_s > clock.now() - 0.2
+
+    # A lock onto a look-alike 120 px away (the next button of the same make): the map says
+    # the target is elsewhere, so no estimate comes from it and the search goes back.
+    real_step, published = pipeline.sift_step, []
+    real_publish = pipeline.target_cam.publish
+    shift = np.array([120.0, 0.0])
+
+    def look_alike(frame: Frame, hint: tuple[float, float] | None) -> TrackResult:
+        result = real_step(frame, hint)
+        if pipeline.stats.false_locks or not result.tracked:
+            return result
+        assert result.pixel is not None and result.corners_px is not None
+        move = np.array([[1.0, 0.0, shift[0]], [0.0, 1.0, shift[1]], [0.0, 0.0, 1.0]])
+        return replace(
+            result,
+            pixel=tuple(np.add(result.pixel, shift)),
+            corners_px=result.corners_px + shift,
+            matched_px=result.matched_px + shift,
+            homography=move @ result.homography,
+        )
+
+    def record(estimate: TargetEstimate) -> None:
+        published.append(estimate)
+        real_publish(estimate)
+
+    pipeline.sift_step = look_alike  # type: ignore[method-assign]
+    pipeline.target_cam.publish = record  # type: ignore[method-assign]
+    await clock.advance(0.6)
+    assert pipeline.stats.false_locks == 1
+    truth_px = next(b["pixel"] for b in world.truth()["buttons"] if b["id"] == button["id"])  # type: ignore[attr-defined]
+    assert published and all(math.dist(e.pixel, truth_px) < 20.0 for e in published)
+    assert published[-1].stamp_s > clock.now() - 0.2
+    assert pipeline.status()["target"]["tracking"]
 
     pipeline.clear_target()
     assert pipeline.status()["target"]["tracking"] is False

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -194,6 +195,32 @@ def test_motion_hint_moves_the_search_window(scene) -> None:
     result = hinted.track(img, motion_hint_px=(300.0, 0.0))
     assert result.tracked and result.pixel is not None
     assert np.linalg.norm(np.subtract(result.pixel, project(jumped, [(bx, by)])[0])) < 2.0
+
+
+def test_relocate_sends_the_search_where_other_evidence_puts_the_target(scene) -> None:
+    """A fix the map disagrees with is dropped: the tracker searches where the map puts the
+    target, even 300 px away, and a relocate for a replaced template changes nothing."""
+    texture, buttons = scene
+    rng = np.random.default_rng(5)
+    tracker = SiftTracker(VisionConfig())
+    h0 = view(0, 0, 0.6, 0.0)
+    bx, by, _ = buttons[1]
+    tracker.select(render(texture, h0, rng), tuple(project(h0, [(bx, by)])[0]))
+    fix = tracker.track(render(texture, view(4, 0, 0.6, 0.0), rng))
+    assert fix.tracked and fix.pixel is not None
+    jumped = view(304, 0, 0.6, 0.0)
+    truth = project(jumped, [(bx, by)])[0]
+    tracker.relocate(fix, (float(truth[0]), float(truth[1])))
+    assert tracker.last is not None and not tracker.last.tracked
+    window = tracker.predicted_window((640, 480))
+    assert window is not None and window[0] < truth[0] < window[2]
+    result = tracker.track(render(texture, jumped, rng))
+    assert result.tracked and result.pixel is not None
+    assert np.linalg.norm(np.subtract(result.pixel, truth)) < 2.0
+
+    stale = replace(result, template_version=result.template_version + 1)
+    tracker.relocate(stale, (10.0, 10.0))
+    assert tracker.last is result
 
 
 def test_late_redetection_does_not_override_newer_tracking(scene) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import bisect
+import logging
 import math
 import threading
 from collections import OrderedDict, deque
@@ -40,6 +41,8 @@ from wheelarm.vision.target import (
 
 StageFactory = Callable[[], Coroutine[Any, Any, None]]
 
+log = logging.getLogger(__name__)
+
 # Frames kept for a touch on a frame the phone showed a moment ago (~1.5 s at 30 fps).
 _FRAME_HISTORY = 45
 _POSE_HISTORY = 90
@@ -70,6 +73,12 @@ _MAX_POSE_AGE_S = 0.05
 _REDETECT_INTERVAL_S = 0.2
 # Map qualities the scale and target estimates may use.
 _USABLE = ("good", "dodgy")
+# A SIFT fix farther than this from where the map puts the target is a false lock onto a
+# look-alike (a neighbouring button of the same make): at least this many pixels, else this
+# fraction of the ROI's extent. Look-alikes sit a button spacing apart, about one extent or
+# more; the map's own error on a GOOD pose is a few pixels.
+_FALSE_LOCK_MIN_PX = 12.0
+_FALSE_LOCK_ROI_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -117,6 +126,7 @@ class _Stats:
     redetections: int = 0
     frames_tracked: int = 0
     frames_lost: int = 0
+    false_locks: int = 0
 
 
 class JointHistory:
@@ -207,6 +217,9 @@ class VisionPipeline:
         self._last_track: TargetPixel | None = None
         self._redetect_task: asyncio.Task[None] | None = None
         self._redetect_started_s = -math.inf
+        # The target in map coordinates, from the last estimate on a GOOD pose: where the map
+        # says the target is, against which each new SIFT fix is checked.
+        self._target_map: np.ndarray | None = None
         self.stats = _Stats()
 
     # -- stages ------------------------------------------------------------------------------
@@ -526,6 +539,8 @@ class VisionPipeline:
         assert pose.pose_cw is not None and track.pixel is not None
         pose_cw = pose.pose_cw
         good = pose.quality == "good"
+        if good and self._false_lock(track, pose_cw):
+            return None  # its keypoints would also spoil the triangulation of the real ones
         if good:
             # A refreshed template numbers its keypoints anew: keep each version's apart.
             ids = track.template_idx + _TEMPLATE_ID_STRIDE * track.template_version
@@ -542,9 +557,36 @@ class VisionPipeline:
         pts = pose.points_map @ pose_cw[:3, :3].T + pose_cw[:3, 3]
         local_cam = local @ pose_cw[:3, :3].T + pose_cw[:3, 3]
         assert track.corners_px is not None
-        return self.target_estimator.estimate(
+        estimate = self.target_estimator.estimate(
             pts, track.pixel, track.corners_px, scale, target.stamp_s, sigma, local_cam
         )
+        if good and estimate is not None:
+            at_cam = estimate.position_cam_m * scale  # metres to map units (visual ≈ λ·metric)
+            self._target_map = pose_cw[:3, :3].T @ (at_cam - pose_cw[:3, 3])
+        return estimate
+
+    def _false_lock(self, track: TrackResult, pose_cw: np.ndarray) -> bool:
+        """Whether the SIFT fix is far from where the map puts the target; if so the tracker
+        is sent back there and the fix is dropped (no estimate: the arm halts on a stale
+        target rather than go for the look-alike)."""
+        anchor = self._target_map
+        if anchor is None or track.pixel is None or track.corners_px is None:
+            return False
+        at_cam = pose_cw[:3, :3] @ anchor + pose_cw[:3, 3]
+        if at_cam[2] <= 1e-9:
+            return False
+        expected = project_points(at_cam[None], self.config.camera_model)[0]
+        gap_px = math.dist(track.pixel, expected)
+        extent_px = float(np.max(np.ptp(track.corners_px, axis=0)))
+        if gap_px <= max(_FALSE_LOCK_MIN_PX, _FALSE_LOCK_ROI_FRACTION * extent_px):
+            return False
+        self.stats.false_locks += 1
+        log.warning(
+            "target fix %.0f px from where the map puts it: a look-alike; searching there again",
+            gap_px,
+        )
+        self.tracker.relocate(track, (float(expected[0]), float(expected[1])))
+        return True
 
     def _current_scale(self) -> tuple[float | None, float | None]:
         status = self.scale_estimator.status
@@ -596,6 +638,7 @@ class VisionPipeline:
             raise TargetRejectedError(str(exc)) from exc
         self.keypoints.reset()
         self.target_corners.reset()
+        self._target_map = None
         self._selection = _Selection(frame.seq, snapped, (x, y))
         self._last_track = TargetPixel(frame.seq, frame.stamp_s, self.tracker.last or _lost())
         return snapped
@@ -607,6 +650,7 @@ class VisionPipeline:
         self.tracker.clear()
         self.keypoints.reset()
         self.target_corners.reset()
+        self._target_map = None
 
     def reset_map(self) -> None:
         """Start a new map (and a new scale estimate)."""
@@ -616,6 +660,7 @@ class VisionPipeline:
         self.target_corners.reset()
         self.footprint.reset()
         self._poses.clear()
+        self._target_map = None
 
     # -- status and overlay --------------------------------------------------------------------
 

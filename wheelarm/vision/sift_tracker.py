@@ -797,6 +797,30 @@ class SiftTracker:
         side = float(max(extent.max(), self._vision.roi_size_px))
         return self._build(gray, result.pixel, result.corners_px, side, template.version + 1, found)
 
+    def relocate(self, result: TrackResult, pixel: tuple[float, float]) -> None:
+        """Drop ``result`` as a false lock: the target is at ``pixel`` instead (by other
+        evidence). The next ``track`` searches its whole window around there and results still
+        in flight are dropped. Ignored once the template has changed (that lock is gone).
+        """
+        if result.homography is None or result.pixel is None or result.corners_px is None:
+            return
+        dx, dy = pixel[0] - result.pixel[0], pixel[1] - result.pixel[1]
+        shift = np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+        moved = replace(
+            result,
+            pixel=(float(pixel[0]), float(pixel[1])),
+            corners_px=result.corners_px + np.array([dx, dy]),
+            homography=shift @ result.homography,
+        )
+        with self._state_lock:
+            if self._model is None or self._model.template.version != result.template_version:
+                return  # re-selected, cleared or refreshed since: that lock is gone already
+            self._state.epoch += 1
+            self._state.last = TrackResult(quality=TrackQuality(tracked=False))
+            self._state.last_good = moved
+            self._state.previous_good = None
+            self._state.predicted_radius_px = _PREDICTED_RADIUS_MAX_PX
+
     def redetect(self, image: np.ndarray) -> TrackResult:
         """Search the whole frame (slow); on success the next ``track`` continues from here.
 
