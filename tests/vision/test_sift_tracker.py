@@ -11,7 +11,7 @@ import pytest
 
 from tests.vision.label_glyphs import put_label
 from wheelarm.config import VisionConfig
-from wheelarm.vision.sift_tracker import SiftTracker
+from wheelarm.vision.sift_tracker import SiftTracker, TrackResult
 
 TEXTURE_SIZE = (1400, 1000)
 
@@ -355,18 +355,30 @@ def test_a_refresh_takes_the_frame_own_keypoints_and_redetection_still_works(
     bx, by, _ = buttons[1]
     h0 = view(0, 0, 0.45, 0.0)
     tracker.select(render(texture, h0, rng), tuple(project(h0, [(bx, by)])[0]))
-    passes: list[int] = []
+    passes: list[int] = []  # at full resolution
+    half_passes: list[int] = []  # the half-resolution first pass and its template
+    in_half = [False]
     real_detect = sift_tracker._detect
+    real_half_pass = SiftTracker._half_pass
 
     def counted(*args: object, **kwargs: object) -> object:
-        passes[-1] += 1
+        (half_passes if in_half[0] else passes)[-1] += 1
         return real_detect(*args, **kwargs)  # type: ignore[arg-type]
 
+    def half_pass(*args: object, **kwargs: object) -> object:
+        in_half[0] = True
+        try:
+            return real_half_pass(*args, **kwargs)  # type: ignore[arg-type]
+        finally:
+            in_half[0] = False
+
     monkeypatch.setattr(sift_tracker, "_detect", counted)
+    monkeypatch.setattr(SiftTracker, "_half_pass", half_pass)
     refresh_passes = []
     for k in range(1, 26):
         hk = view(0, 0, 0.45 * (1.05**k), 0.0)  # 3.4× larger at the end
         passes.append(0)
+        half_passes.append(0)
         version = tracker.template.version if tracker.template else -1
         result = tracker.track(render(texture, hk, rng), motion_hint_px=(0.0, 0.0))
         assert result.tracked, f"lost at frame {k}"
@@ -384,6 +396,8 @@ def test_a_refresh_takes_the_frame_own_keypoints_and_redetection_still_works(
     assert all(n == 1 or grown for n, grown in refresh_passes), refresh_passes
     assert any(n == 1 for n, _ in refresh_passes), refresh_passes
     assert max(passes) <= 2, f"SIFT passes per frame: {passes}"
+    # The half-resolution copy of a new template is built once, with the frame's pass.
+    assert max(half_passes) <= 2, f"half-resolution passes per frame: {half_passes}"
 
     far = view(-60, 40, 0.45 * 1.05**25, 0.05)
     far_img = render(texture, far, rng)
@@ -393,10 +407,71 @@ def test_a_refresh_takes_the_frame_own_keypoints_and_redetection_still_works(
     assert np.linalg.norm(np.subtract(found.pixel, project(far, [(bx, by)])[0])) < 3.0
 
 
-def test_the_match_radius_follows_how_far_off_the_prediction_was(scene, monkeypatch) -> None:
-    """Accurate motion hints narrow the searched box (SIFT's cost goes with its area); a hint
-    off by more than the radius still finds the target and widens it for the next frame."""
+def test_frames_are_searched_at_half_resolution_first(scene, monkeypatch) -> None:
+    """With the arm's motion predicting the keypoints, a frame is searched at half resolution
+    (a quarter of SIFT's cost); one whose half-resolution pass finds too few inliers is searched
+    at full resolution on the same frame, and the next few frames go straight there."""
     import wheelarm.vision.sift_tracker as sift_tracker
+
+    texture, buttons = scene
+    bx, by, _ = buttons[2]
+    h0 = view(0, 0, 0.6, 0.0)
+
+    def follow(tracker: SiftTracker, seed: int) -> list[TrackResult]:
+        rng = np.random.default_rng(seed)
+        cv2.setRNGSeed(seed)
+        tracker.select(render(texture, h0, rng), tuple(project(h0, [(bx, by)])[0]))
+        results = []
+        for k in range(1, 13):
+            hk = view(3.0 * k, 2.0 * k, 0.6, 0.01 * k)
+            result = tracker.track(render(texture, hk, rng), motion_hint_px=(3.0, 2.0))
+            assert result.tracked and result.pixel is not None, f"lost at frame {k}"
+            truth = project(hk, [(bx, by)])[0]
+            assert np.linalg.norm(np.subtract(result.pixel, truth)) < 2.0
+            results.append(result)
+        return results
+
+    quick = follow(SiftTracker(VisionConfig()), 8)
+    halves = [r for r in quick if r.half_resolution]
+    assert len(halves) > len(quick) / 2  # this fine texture sends a few to full resolution
+    assert all(r.quality.inliers >= 2 * VisionConfig().min_inliers for r in halves)
+
+    # Never enough at half resolution: each frame is still found, at full resolution, and the
+    # half-resolution pass is only tried again after the pause.
+    monkeypatch.setattr(sift_tracker, "_HALF_MIN_INLIERS_FACTOR", 1000)
+    tried: list[bool] = []
+    real_match = SiftTracker._match
+
+    def match(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        tried[-1] |= kwargs.get("half", args[8] if len(args) > 8 else None) is not None
+        return real_match(self, *args, **kwargs)
+
+    monkeypatch.setattr(SiftTracker, "_match", match)
+    real_track = SiftTracker.track
+
+    def track(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        tried.append(False)
+        return real_track(self, *args, **kwargs)
+
+    monkeypatch.setattr(SiftTracker, "track", track)
+    full = follow(SiftTracker(VisionConfig()), 8)
+    assert not any(r.half_resolution for r in full)
+    pause = sift_tracker._HALF_PAUSE_FRAMES
+    assert tried == [k % (pause + 1) == 0 for k in range(len(tried))], tried
+
+
+@pytest.mark.parametrize("half_resolution", [False, True])
+def test_the_match_radius_follows_how_far_off_the_prediction_was(
+    scene, monkeypatch, half_resolution: bool
+) -> None:
+    """Accurate motion hints narrow the searched box (SIFT's cost goes with its area); a hint
+    off by more than the radius still finds the target and widens it for the next frame. The
+    same with or without the half-resolution first pass (its template build searches no
+    predicted keypoints and is left out)."""
+    import wheelarm.vision.sift_tracker as sift_tracker
+
+    if not half_resolution:
+        monkeypatch.setattr(SiftTracker, "_half_pass", lambda *args, **kwargs: None)
 
     texture, buttons = scene
     rng = np.random.default_rng(7)
@@ -409,7 +484,8 @@ def test_the_match_radius_follows_how_far_off_the_prediction_was(scene, monkeypa
     real_detect = sift_tracker._detect
 
     def recorded(sift, crop, scale, near_px=None, radius_px=8.0):  # type: ignore[no-untyped-def]
-        calls.append((near_px is not None, radius_px))
+        if near_px is not None or not half_resolution:
+            calls.append((near_px is not None, radius_px))
         return real_detect(sift, crop, scale, near_px, radius_px)
 
     monkeypatch.setattr(sift_tracker, "_detect", recorded)
@@ -428,7 +504,7 @@ def test_the_match_radius_follows_how_far_off_the_prediction_was(scene, monkeypa
     for k in range(2, 6):
         narrowed = step(k, (4.0, 0.0))
     assert narrowed[0][1] < 0.75 * sift_tracker._PREDICTED_RADIUS_MAX_PX, narrowed
-    assert len(narrowed) == 1
+    assert len(narrowed) == 1  # the half-resolution pass, when on, found enough
     # The hint misses by 9 px: found all the same (in the narrow box, or the whole window) ...
     step(6, (4.0 + 9.0, 0.0))
     # ... and the next frame's box is as wide as it gets.

@@ -542,8 +542,10 @@ class VisionPipeline:
         if good and self._false_lock(track, pose_cw):
             return None  # its keypoints would also spoil the triangulation of the real ones
         if good:
-            # A refreshed template numbers its keypoints anew: keep each version's apart.
-            ids = track.template_idx + _TEMPLATE_ID_STRIDE * track.template_version
+            # A refreshed template numbers its keypoints anew, and its half-resolution copy has
+            # keypoints of its own: keep each version's and each copy's apart.
+            copy = 2 * track.template_version + int(track.half_resolution)
+            ids = track.template_idx + _TEMPLATE_ID_STRIDE * copy
             self.keypoints.add(ids, track.matched_px, pose_cw)
         frame = self._frame_history.get(target.seq)
         if frame is not None and self.target_corners.due(frame.stamp_s):

@@ -63,6 +63,18 @@ _PREDICTED_RADIUS_DECAY = 0.8
 # their resolution is within the tolerance of the template's (relative).
 _REFRESH_NEAR = 1.01
 _REUSE_SCALE_TOLERANCE = 0.1
+# Each frame is first searched at half resolution: SIFT's first octave is then the image itself
+# rather than OpenCV's doubled copy, three quarters of its cost. When that pass finds fewer
+# inliers than this many times ``min_inliers`` (fine detail the half size loses), the frame is
+# searched again at full resolution, and the next few frames go straight to full resolution.
+# The half-resolution template is the smallest square (of the template's growth steps, up to
+# the last) with this many keypoints, or the last with the template's minimum: with 40, the
+# half-resolution pass fell short on 22 of 156 replay frames, with 60 on 8.
+_HALF_SCALE = 0.5
+_HALF_MIN_INLIERS_FACTOR = 2
+_HALF_MAX_GROWTH = 2.5
+_HALF_PAUSE_FRAMES = 3
+_HALF_MIN_FEATURES = 60
 # A homography that shrinks or grows the ROI area by more than this is a false lock.
 _MAX_AREA_RATIO = 25.0
 
@@ -85,7 +97,8 @@ class TrackResult:
     (for the GUI overlay); ``template_idx`` indexes the points of template
     ``template_version`` (the same keypoint across frames until the template is refreshed;
     -1 after a full-frame re-detection, which matches a coarser copy of the template);
-    ``window`` is the searched rectangle (x0, y0, x1, y1).
+    with ``half_resolution`` they index the template's half-resolution copy instead (other
+    keypoints); ``window`` is the searched rectangle (x0, y0, x1, y1).
     """
 
     quality: TrackQuality
@@ -98,6 +111,7 @@ class TrackResult:
     window: tuple[int, int, int, int] = (0, 0, 0, 0)
     full_frame: bool = False
     template_version: int = 0
+    half_resolution: bool = False
 
     @property
     def tracked(self) -> bool:
@@ -137,6 +151,11 @@ class _Model:
     track_matcher: cv2.FlannBasedMatcher
     source: np.ndarray
     coarse: tuple[Template, cv2.FlannBasedMatcher] | None = None
+    # The per-frame first pass's copy at half resolution (built on first use; None inside
+    # when the region has too few keypoints at that resolution), and how many frames go
+    # without that pass after it fell short.
+    half: tuple[tuple[Template, cv2.FlannBasedMatcher] | None] | None = None
+    half_pause: int = 0
 
 
 @dataclass(frozen=True)
@@ -154,7 +173,8 @@ class _State:
     epoch: int
     last: TrackResult | None
     last_good: TrackResult | None
-    reference_inliers: int = 0  # inliers of the first fix against the current template
+    # inliers of the first fix against the current template, at full and half resolution
+    reference_inliers: dict[bool, int] = field(default_factory=dict)
     previous_good: TrackResult | None = None  # the good result before ``last_good``
     predicted_radius_px: float = _PREDICTED_RADIUS_MAX_PX
 
@@ -568,6 +588,33 @@ class SiftTracker:
         # A copy: the caller's frame buffer may be reused before a re-detection needs it.
         return _Model(template, self._make_matcher(descriptors), gray.copy())
 
+    def _half(self, model: _Model) -> tuple[Template, cv2.FlannBasedMatcher] | None:
+        """The template's region at half resolution with its matcher (track lock held),
+        grown as the template is; None when it holds too few keypoints."""
+        if model.half is None:
+            template = model.template
+            scale = template.scale * _HALF_SCALE
+            base = max(float(self._vision.roi_size_px), _corner_extent(template.roi_corners_px))
+            # One pass over the largest square; the smallest square holding enough is kept.
+            widest = base * _HALF_MAX_GROWTH
+            pts, desc = self._detect_in_square(model.source, template.pixel, widest, scale)
+            half = None
+            for growth in (g for g in _TEMPLATE_GROWTH if g <= _HALF_MAX_GROWTH):
+                inside = np.all(np.abs(pts - template.pixel) <= base * growth / 2.0, axis=1)
+                wanted = _HALF_MIN_FEATURES if growth < _HALF_MAX_GROWTH else _TEMPLATE_MIN_FEATURES
+                if inside.sum() >= wanted:
+                    copy = replace(
+                        template,
+                        points_px=pts[inside],
+                        descriptors=desc[inside],
+                        side_px=base * growth,
+                        scale=scale,
+                    )
+                    half = (copy, self._make_matcher(copy.descriptors))
+                    break
+            model.half = (half,)
+        return model.half[0]
+
     def _coarse(self, model: _Model) -> tuple[Template, cv2.FlannBasedMatcher]:
         """The re-detection's template and matcher, built on first use (redetect lock held)."""
         if model.coarse is None:
@@ -669,9 +716,9 @@ class SiftTracker:
         return _clip_rect(cx - h, cy - h, cx + h, cy + h, *image_size)
 
     def _predicted_keypoints(
-        self, model: _Model, motion_hint_px: tuple[float, float] | None
+        self, template: Template, motion_hint_px: tuple[float, float] | None
     ) -> np.ndarray | None:
-        """Where the template's keypoints will be, when the arm's motion predicts it and the
+        """Where ``template``'s keypoints will be, when the arm's motion predicts it and the
         last frame was tracked (None: every keypoint of the window is a candidate)."""
         if motion_hint_px is None:
             return None
@@ -680,7 +727,7 @@ class SiftTracker:
         if last is None or not last.tracked or good is None or good.homography is None:
             return None
         shift = np.array([[1.0, 0.0, motion_hint_px[0]], [0.0, 1.0, motion_hint_px[1]], [0, 0, 1]])
-        pts = model.template.points_px.reshape(-1, 1, 2).astype(float)
+        pts = template.points_px.reshape(-1, 1, 2).astype(float)
         predicted = cv2.perspectiveTransform(pts, shift @ good.homography).reshape(-1, 2)
         return predicted if np.all(np.isfinite(predicted)) else None
 
@@ -696,7 +743,7 @@ class SiftTracker:
         window = self.predicted_window((width, height), motion_hint_px)
         if window is None or model is None:
             return TrackResult(quality=TrackQuality(tracked=False))
-        predicted = self._predicted_keypoints(model, motion_hint_px)
+        predicted = self._predicted_keypoints(model.template, motion_hint_px)
         # A frame that will likely refresh the template keeps every descriptor of its box:
         # the new template comes from them instead of another SIFT pass.
         cover = None
@@ -705,9 +752,17 @@ class SiftTracker:
         with self._state_lock:
             radius = self._state.predicted_radius_px
         with self._track_lock:
-            result, found = self._match(
-                gray, window, self._track_sift, model, False, predicted, cover, radius
+            quick = (
+                None
+                if predicted is None or cover is not None
+                else self._half_pass(gray, window, model, motion_hint_px, radius)
             )
+            if quick is not None:
+                result, found, predicted = quick[0], None, quick[1]
+            else:
+                result, found = self._match(
+                    gray, window, self._track_sift, model, False, predicted, cover, radius
+                )
             if predicted is not None and not result.tracked:
                 # The prediction can be off (a jolt, a bad motion hint): the whole window
                 # before calling the target lost.
@@ -721,8 +776,36 @@ class SiftTracker:
                 if self._state.epoch == epoch and self._model is model:
                     self._model = refreshed
                     self._state.last_good = self._start(refreshed.template)
-                    self._state.reference_inliers = 0
+                    self._state.reference_inliers = {}
         return result
+
+    def _half_pass(
+        self,
+        gray: np.ndarray,
+        window: tuple[int, int, int, int],
+        model: _Model,
+        motion_hint_px: tuple[float, float] | None,
+        radius_px: float,
+    ) -> tuple[TrackResult, np.ndarray] | None:
+        """The target found at half resolution with the keypoint prediction it used, or None
+        when that pass finds too few inliers (the frame then needs full resolution)."""
+        if model.half_pause > 0:
+            model.half_pause -= 1
+            return None
+        half = self._half(model)
+        if half is None:
+            return None
+        predicted = self._predicted_keypoints(half[0], motion_hint_px)
+        if predicted is None:
+            return None
+        result, _ = self._match(
+            gray, window, self._track_sift, model, False, predicted, None, radius_px, half
+        )
+        if result.quality.inliers < _HALF_MIN_INLIERS_FACTOR * self._vision.min_inliers:
+            # Fine detail this target needs: full resolution for a while before trying again.
+            model.half_pause = _HALF_PAUSE_FRAMES
+            return None
+        return replace(result, half_resolution=True), predicted
 
     def _follow_prediction_error(
         self, epoch: int, predicted: np.ndarray, result: TrackResult
@@ -784,10 +867,10 @@ class SiftTracker:
         """
         assert result.corners_px is not None and result.pixel is not None
         template = model.template
+        # Each resolution has its own first fix: the half-resolution pass finds fewer inliers.
         with self._state_lock:
-            if self._state.reference_inliers == 0:
-                self._state.reference_inliers = result.quality.inliers
-            reference = self._state.reference_inliers
+            references = self._state.reference_inliers
+            reference = references.setdefault(result.half_resolution, result.quality.inliers)
         ratio = _area(result.corners_px) / max(_area(template.roi_corners_px), 1e-9)
         resized = not 1.0 / _REFRESH_AREA_RATIO < ratio < _REFRESH_AREA_RATIO
         fading = result.quality.inliers < _REFRESH_INLIER_FRACTION * reference
@@ -908,11 +991,14 @@ class SiftTracker:
         predicted_px: np.ndarray | None = None,
         cover: tuple[int, int, int, int] | None = None,
         radius_px: float = _PREDICTED_RADIUS_MAX_PX,
+        half: tuple[Template, cv2.FlannBasedMatcher] | None = None,
     ) -> tuple[TrackResult, _Detections | None]:
         """The target in ``window``, and (with ``cover``, a rectangle searched as well) every
-        keypoint SIFT found there."""
+        keypoint SIFT found there; with ``half``, against that copy at its resolution."""
         if full_frame:
             template, matcher = self._coarse(model)
+        elif half is not None:
+            template, matcher = half
         else:
             template, matcher = model.template, model.track_matcher
         lost = TrackResult(
@@ -928,6 +1014,8 @@ class SiftTracker:
         # window is resampled to at most the configured side, the whole frame to the
         # template's resolution, so both see the target at about the template's scale.
         shrink = template.scale if full_frame else self._sift_scale(max(x1 - x0, y1 - y0))
+        if half is not None:
+            shrink *= half[0].scale / model.template.scale
         if predicted_px is not None:
             # Only the box the predicted keypoints span can hold their matches: SIFT runs
             # over it (at the window's resolution), about half the window's area.
