@@ -163,7 +163,18 @@ async def test_touch_sweep_and_hold_gives_a_metric_target(rig: Rig) -> None:
         return start + side * 0.03 * math.sin(w * s), -normal, side * 0.03 * w * math.cos(w * s)
 
     rig.path = path
+    results: list[TrackResult] = []
+    sift_step = pipeline.sift_step
+
+    def counted(frame: Frame, hint: tuple[float, float] | None) -> TrackResult:
+        results.append(sift_step(frame, hint))
+        return results[-1]
+
+    pipeline.sift_step = counted  # type: ignore[method-assign]
     await clock.advance(3.6)
+    pipeline.sift_step = sift_step  # type: ignore[method-assign]
+    # Most frames need only the half-resolution pass (a quarter of SIFT's cost).
+    assert sum(r.half_resolution for r in results) > 0.6 * len(results)
     status = pipeline.status()
     assert status["map"]["quality"] == "good" and status["map"]["points"] > 50
     assert status["scale"]["converged"] and status["scale"]["samples"] >= 20
