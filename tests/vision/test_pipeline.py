@@ -173,8 +173,11 @@ async def test_touch_sweep_and_hold_gives_a_metric_target(rig: Rig) -> None:
     pipeline.sift_step = counted  # type: ignore[method-assign]
     await clock.advance(3.6)
     pipeline.sift_step = sift_step  # type: ignore[method-assign]
-    # Most frames need only the half-resolution pass (a quarter of SIFT's cost).
-    assert sum(r.half_resolution for r in results) > 0.6 * len(results)
+    # Most frames need only the half-resolution pass (a quarter of SIFT's cost), and the
+    # pipeline counts them.
+    halves = sum(r.half_resolution for r in results)
+    assert halves > 0.6 * len(results)
+    assert pipeline.stats.frames_half_resolution == halves
     status = pipeline.status()
     assert status["map"]["quality"] == "good" and status["map"]["points"] > 50
     assert status["scale"]["converged"] and status["scale"]["samples"] >= 20

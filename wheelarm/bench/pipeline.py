@@ -377,6 +377,7 @@ async def replay(
         "map": status["map"],
         "scale": status["scale"],
         "tracked_frames": pipeline.stats.frames_tracked,
+        "half_resolution_frames": pipeline.stats.frames_half_resolution,
         "lost_frames": pipeline.stats.frames_lost,
         "scale_verdicts": dict(pipeline.stats.scale_verdicts),
         "other_stages_s": (busy_s - sift_s) / frames_done if frames_done else 0.0,

@@ -126,6 +126,7 @@ class _Stats:
     redetections: int = 0
     frames_tracked: int = 0
     frames_lost: int = 0
+    frames_half_resolution: int = 0  # tracked by the half-resolution pass alone
     false_locks: int = 0
 
 
@@ -287,6 +288,7 @@ class VisionPipeline:
             self.target_px.publish(published)
             if result.tracked:
                 self.stats.frames_tracked += 1
+                self.stats.frames_half_resolution += int(result.half_resolution)
             else:
                 self.stats.frames_lost += 1
                 self._start_redetect(frame)

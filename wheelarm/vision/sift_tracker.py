@@ -68,8 +68,10 @@ _REUSE_SCALE_TOLERANCE = 0.1
 # inliers than this many times ``min_inliers`` (fine detail the half size loses), the frame is
 # searched again at full resolution, and the next few frames go straight to full resolution.
 # The half-resolution template is the smallest square (of the template's growth steps, up to
-# the last) with this many keypoints, or the last with the template's minimum: with 40, the
-# half-resolution pass fell short on 22 of 156 replay frames, with 60 on 8.
+# this one) with this many keypoints, or the last with the template's minimum: with 40, the
+# half-resolution pass fell short on 22 of 156 replay frames, with 60 on 8. It takes one SIFT
+# pass over the largest square, on the frame after each new template (the p99 frame; up to 2×
+# only, that pass is cheaper but 5 more frames go to full resolution).
 _HALF_SCALE = 0.5
 _HALF_MIN_INLIERS_FACTOR = 2
 _HALF_MAX_GROWTH = 2.5
