@@ -153,10 +153,11 @@ class _Model:
     track_matcher: cv2.FlannBasedMatcher
     source: np.ndarray
     coarse: tuple[Template, cv2.FlannBasedMatcher] | None = None
-    # The per-frame first pass's copy at half resolution (built on first use; None inside
-    # when the region has too few keypoints at that resolution), and how many frames go
-    # without that pass after it fell short.
-    half: tuple[tuple[Template, cv2.FlannBasedMatcher] | None] | None = None
+    # The per-frame first pass's copy at half resolution (built on first use; None when the
+    # region has too few keypoints at that resolution), and how many frames go without that
+    # pass after it fell short.
+    half: tuple[Template, cv2.FlannBasedMatcher] | None = None
+    half_built: bool = False
     half_pause: int = 0
 
 
@@ -593,14 +594,14 @@ class SiftTracker:
     def _half(self, model: _Model) -> tuple[Template, cv2.FlannBasedMatcher] | None:
         """The template's region at half resolution with its matcher (track lock held),
         grown as the template is; None when it holds too few keypoints."""
-        if model.half is None:
+        if not model.half_built:
+            model.half_built = True
             template = model.template
             scale = template.scale * _HALF_SCALE
             base = max(float(self._vision.roi_size_px), _corner_extent(template.roi_corners_px))
             # One pass over the largest square; the smallest square holding enough is kept.
             widest = base * _HALF_MAX_GROWTH
             pts, desc = self._detect_in_square(model.source, template.pixel, widest, scale)
-            half = None
             for growth in (g for g in _TEMPLATE_GROWTH if g <= _HALF_MAX_GROWTH):
                 inside = np.all(np.abs(pts - template.pixel) <= base * growth / 2.0, axis=1)
                 wanted = _HALF_MIN_FEATURES if growth < _HALF_MAX_GROWTH else _TEMPLATE_MIN_FEATURES
@@ -612,10 +613,9 @@ class SiftTracker:
                         side_px=base * growth,
                         scale=scale,
                     )
-                    half = (copy, self._make_matcher(copy.descriptors))
+                    model.half = (copy, self._make_matcher(copy.descriptors))
                     break
-            model.half = (half,)
-        return model.half[0]
+        return model.half
 
     def _coarse(self, model: _Model) -> tuple[Template, cv2.FlannBasedMatcher]:
         """The re-detection's template and matcher, built on first use (redetect lock held)."""
@@ -803,7 +803,8 @@ class SiftTracker:
         result, _ = self._match(
             gray, window, self._track_sift, model, False, predicted, None, radius_px, half
         )
-        if result.quality.inliers < _HALF_MIN_INLIERS_FACTOR * self._vision.min_inliers:
+        enough = _HALF_MIN_INLIERS_FACTOR * self._vision.min_inliers
+        if not result.tracked or result.quality.inliers < enough:
             # Fine detail this target needs: full resolution for a while before trying again.
             model.half_pause = _HALF_PAUSE_FRAMES
             return None
