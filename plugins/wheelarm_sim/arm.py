@@ -42,6 +42,9 @@ def perturbed_model(nominal: ArmModel, sim: SimConfig, rng: np.random.Generator)
 class ServoArm:
     """Joint servos in velocity mode with lag, limits, backlash and quantised encoders.
 
+    Like a real bus's watchdog, a velocity command expires ``sim.servo_watchdog_s`` after it
+    was given: the servos then stop where they are, whatever the host is doing.
+
     ``motor`` is the servo output shaft (what the encoder measures), ``link`` the joint angle the
     link actually has after the gear backlash; the true kinematics use ``link``. The state is
     kept in plain floats: for five joints numpy's per-call overhead would dominate each step.
@@ -53,6 +56,9 @@ class ServoArm:
         self.lag_s = sim.servo_lag_s
         self.backlash_rad = sim.backlash_rad
         self.tick_rad = 2.0 * np.pi / sim.encoder_ticks_per_rev
+        self.watchdog_s = sim.servo_watchdog_s
+        self._command_age_s = 0.0
+        self.watchdog_trips = 0
         self.torque_on = True
         self._q_min = [float(v) for v in model.q_min]
         self._q_max = [float(v) for v in model.q_max]
@@ -108,6 +114,7 @@ class ServoArm:
             self._cmd = [
                 min(max(float(v), -vm), vm) for v, vm in zip(qdot_rps, self._v_max, strict=True)
             ]
+            self._command_age_s = 0.0
 
     def set_goal(self, q: np.ndarray) -> None:
         """Position mode (a servo bus's goal registers): goal = clamped q, no velocity command."""
@@ -134,6 +141,12 @@ class ServoArm:
     def step(self, dt_s: float) -> None:
         if not self.torque_on:
             return
+        self._command_age_s += dt_s
+        if self._command_age_s > self.watchdog_s + 1e-9 and any(self._cmd):
+            # The host went quiet: stop where the motors are, as a tripped bus watchdog does.
+            self.watchdog_trips += 1
+            self._cmd = [0.0] * self.n
+            self._goal = list(self._motor)
         tau = max(self.lag_s, dt_s)
         half = 0.5 * self.backlash_rad
         for i in range(self.n):

@@ -55,6 +55,7 @@ class ContactLog:
     presses: list[Press] = field(default_factory=list)
     collisions: list[dict[str, object]] = field(default_factory=list)
     max_force_n: float = 0.0
+    max_depth_m: float = 0.0  # deepest the finger tip went past the rest of what it touched
 
 
 class ContactModel:
@@ -104,6 +105,7 @@ class ContactModel:
         """Advance the press/collision bookkeeping by one physics step."""
         log = self.log
         log.max_force_n = max(log.max_force_n, touch.force_n)
+        log.max_depth_m = max(log.max_depth_m, touch.depth_m)
         if self._episode is None and touch.force_n > self.actuation_n:
             nearest, dist = self.scene.nearest_button(*touch.uv_m)
             on_cap = touch.button is not None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import time
 
 import numpy as np
 
@@ -164,6 +165,9 @@ class SimArm(_SimDriver, ArmDriver):
             raise HardwareFaultError(f"servo bus timeout: no status packet for {what}")
 
     async def read_state(self) -> JointState:
+        stall_s = self.world.take_host_stall()
+        if stall_s is not None:
+            await self._stall_host(stall_s)
         self._check_bus("present position")
         q, qdot, torque_on, stamp = self.world.joint_state()
         return JointState(q, stamp, torque_on, qdot)
@@ -180,6 +184,14 @@ class SimArm(_SimDriver, ArmDriver):
         self._check_bus("torque enable")
         self.world.set_torque(on)
 
+    async def _stall_host(self, duration_s: float) -> None:
+        """The ``host_stall`` fault: the control path stops for ``duration_s``, the world not."""
+        clock = self.context.clock
+        if clock.lockstep:
+            await clock.sleep(duration_s)  # simulated time goes on without this stage
+        else:
+            _block(duration_s)
+
     def emergency_stop(self) -> None:
         # Never raises, even with the bus down: the servos hold on their own watchdog.
         if self._world is not None:
@@ -193,3 +205,8 @@ class SimArm(_SimDriver, ArmDriver):
             return Health(False, message)
         torque = "on" if self.world.servo.torque_on else "off"
         return Health(True, f"simulated arm running, torque {torque}")
+
+
+def _block(duration_s: float) -> None:
+    # Deliberately on the event loop's thread: a stalled host runs none of its coroutines.
+    time.sleep(duration_s)

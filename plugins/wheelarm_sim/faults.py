@@ -11,6 +11,7 @@ FAULT_KINDS: dict[str, str] = {
     "camera_drop": "camera drops frames",
     "bus_timeout": "servo bus does not answer",
     "contact_stuck": "finger force sensor output is stuck",
+    "host_stall": "the computer running wheelarm stalls",
 }
 
 

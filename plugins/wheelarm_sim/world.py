@@ -116,6 +116,7 @@ class SimWorld:
         self._frames: OrderedDict[int, Frame] = OrderedDict()
         self._last_frame: tuple[int, np.ndarray] | None = None
         self._stuck: FsrReading | None = None
+        self._host_stall_s: float | None = None
         self._contact_flag = False
         self._touch: Touch = self.contact.touch(self._finger_position())
         self._record_frames()
@@ -437,9 +438,13 @@ class SimWorld:
 
     def inject_fault(self, kind: str, duration_s: float | None = None) -> None:
         """Start a fault now for ``duration_s`` (None: until ``clear_faults``)."""
+        if kind == "host_stall" and duration_s is None:
+            raise ValueError("a host_stall needs duration_s: how long the computer stalls")
         with self._lock:
             self.advance()
             self.faults.inject(kind, self.now(), duration_s)
+            if kind == "host_stall":
+                self._host_stall_s = duration_s
             if kind == "bus_timeout":
                 self.servo.hold()
             if kind == "contact_stuck":
@@ -449,6 +454,13 @@ class SimWorld:
         with self._lock:
             self.faults.clear()
             self._stuck = None
+            self._host_stall_s = None
+
+    def take_host_stall(self) -> float | None:
+        """The injected host stall (s) for the arm driver to serve, once; None when none."""
+        with self._lock:
+            stall, self._host_stall_s = self._host_stall_s, None
+            return stall
 
     def fault_active(self, kind: str) -> bool:
         return self.faults.active(kind, self.now())
@@ -490,6 +502,7 @@ class SimWorld:
                 ],
                 "presses": [p.as_dict() for p in log.presses],
                 "max_force_n": log.max_force_n,
+                "max_depth_m": log.max_depth_m,
                 "force_n": self._touch.force_n,
                 "collisions": [dict(c) for c in log.collisions],
                 "wall": {
