@@ -81,7 +81,7 @@ drivers:
     retries: 1             # repeats of a request that got no answer (-)
     watchdog_s: 0.1        # servos stop by themselves after this long without a packet (s)
     operating_mode: position   # position (one turn, 0..4095) or extended_position
-    max_lead_s: 0.2        # goals lead the measured position by at most max_speed · this (s)
+    max_lead_periods: 1.0  # goals lead the measured position by at most this many control periods' travel at the commanded speed: a stalled host moves the arm at most that far (-)
     reconnect_interval_s: 1.0  # retry a failed bus this often (s)
     torque_off_on_stop: false  # false: the servos hold the arm when wheelarm stops
     min_voltage_v: 11.0    # doctor warns below this supply voltage (V)

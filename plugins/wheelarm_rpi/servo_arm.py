@@ -32,8 +32,12 @@ class ServoArmOptions(BaseModel):
     timeout_s: float = Field(0.05, gt=0, le=1.0, description="wait for a servo's answer (s)")
     retries: int = Field(1, ge=0, le=5, description="repeats of a request that got no answer")
     joints: list[ServoJointOptions] = Field(description="one servo per robot joint, base to tip")
-    max_lead_s: float = Field(
-        0.2, gt=0, le=2.0, description="goals lead the measured position by at most max_speed·this"
+    max_lead_periods: float = Field(
+        1.0,
+        gt=0,
+        le=10.0,
+        description="goals lead the measured position by at most this many control periods' "
+        "travel at the commanded speed",
     )
     reconnect_interval_s: float = Field(1.0, gt=0, description="retry a failed bus this often (s)")
     torque_off_on_stop: bool = Field(
@@ -86,11 +90,14 @@ class ServoArm(ArmDriver):
     """Position-mode servos driven by joint velocities: goals are integrated from the commands.
 
     Each ``command_velocity`` moves the goal by ``qdot·dt`` (dt from the clock, capped at two
-    control periods so a stalled loop never makes the arm jump), bounded to
-    ``max_speed·max_lead_s`` ahead of the measured position and to the joint limits. So the
-    servos follow the commanded trajectory with their own lag, and a blocked arm never winds
-    up a large goal. Any bus failure halts the arm, shows in ``health()``, raises
-    HardwareFaultError, and the next calls reconnect every ``reconnect_interval_s``.
+    control periods so a stalled loop never makes the arm jump), bounded to ``|qdot|·T·
+    max_lead_periods`` (T the control period; plus one encoder tick) ahead of the measured
+    position and to the joint limits. What the servos were last told is therefore safe to keep
+    doing forever: if the host stalls, the arm moves at most one period's travel at the speed it
+    was allowed, and a blocked arm never winds up a large goal. A servo slower than one period
+    to follow its goal moves slower than commanded, never faster. Any bus failure halts the
+    arm, shows in ``health()``, raises HardwareFaultError, and the next calls reconnect every
+    ``reconnect_interval_s``.
     """
 
     Options: ClassVar[type[BaseModel]] = ServoArmOptions
@@ -295,9 +302,10 @@ class ServoArm(ArmDriver):
         assert self._present_ticks is not None
         return self.joint_map.to_rad(self._present_ticks)
 
-    def _bounded(self, goal: np.ndarray) -> np.ndarray:
+    def _bounded(self, goal: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         present = self._present_rad()
-        lead = self._max_speed * self.opts.max_lead_s
+        tick_rad = 2 * np.pi / self.joint_map.ticks_per_rev
+        lead = np.abs(qdot) * self._period_s * self.opts.max_lead_periods + tick_rad
         return self.joint_map.clamp(np.clip(goal, present - lead, present + lead))
 
     async def command_velocity(self, qdot_rps: np.ndarray) -> None:
@@ -312,17 +320,9 @@ class ServoArm(ArmDriver):
         dt = self._period_s if self._last_command_s is None else now - self._last_command_s
         dt = min(max(dt, 0.0), 2.0 * self._period_s)
         base = self._present_rad() if self._goal_rad is None else self._goal_rad
-        goal = self._bounded(base + np.clip(qdot, -self._max_speed, self._max_speed) * dt)
+        qdot = np.clip(qdot, -self._max_speed, self._max_speed)
+        goal = self._bounded(base + qdot * dt, qdot)
         self._goal_rad, self._last_command_s = goal, now
-        await self._bus(self._write_blocking, self.joint_map.to_ticks(goal))
-
-    async def command_position(self, q_rad: np.ndarray) -> None:
-        """Move toward joint angles; the goal leads the arm by at most max_speed·max_lead_s."""
-        await self._ensure_connected()
-        if not self._torque_on or self._present_ticks is None:
-            return
-        goal = self._bounded(np.asarray(q_rad, dtype=float))
-        self._goal_rad, self._last_command_s = goal, self.context.clock.now()
         await self._bus(self._write_blocking, self.joint_map.to_ticks(goal))
 
     async def set_torque(self, on: bool) -> None:

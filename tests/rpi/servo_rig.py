@@ -13,6 +13,9 @@ from wheelarm.drivers import DriverContext
 
 HOME_Q = np.array([0.0, 1.755, -2.41, 0.655, 0.0])
 IDS = [11, 12, 13, 14, 15]
+# The emulated servos lag their goal by 50 ms: goals led by 4 control periods let them keep the
+# commanded speed (the default of one period bounds what a stalled host leaves them doing).
+FOLLOWING_LEAD_PERIODS = 4.0
 DIRECTIONS = [1, -1, 1, -1, 1]
 OFFSETS = [2048, 2000, 2100, 2048, 1900]
 

@@ -16,7 +16,7 @@ from wheelarm.clock import LockstepClock
 from wheelarm.config import Config
 from wheelarm.errors import ConfigError, DriverUnavailableError, HardwareFaultError
 
-from .servo_rig import HOME_Q, IDS, context, joint_options, servos_at
+from .servo_rig import FOLLOWING_LEAD_PERIODS, HOME_Q, IDS, context, joint_options, servos_at
 
 RAD_PER_TICK = 2 * np.pi / 4096
 TIMEOUT_S = 0.25  # generous: the emulator thread competes with a loaded CI machine
@@ -30,9 +30,9 @@ def emulator(clock: LockstepClock, tmp_path: Path) -> Iterator[DynamixelEmulator
 
 
 def make_arm(config: Config, clock: LockstepClock, port: str, **extra: object) -> DynamixelArm:
-    opts = DynamixelOptions.model_validate(
-        {"port": port, "joints": joint_options(), "timeout_s": TIMEOUT_S, **extra}
-    )
+    options = {"port": port, "joints": joint_options(), "timeout_s": TIMEOUT_S}
+    options["max_lead_periods"] = FOLLOWING_LEAD_PERIODS
+    opts = DynamixelOptions.model_validate({**options, **extra})
     return DynamixelArm(opts, context(config, clock))
 
 
@@ -77,35 +77,49 @@ async def test_start_configures_position_mode_and_the_bus_watchdog(
         assert table[dxl.XTable.BUS_WATCHDOG] == 5  # 0.1 s in 20 ms units
 
 
+@pytest.mark.parametrize("lead_periods", [1.0, 4.0])
 async def test_velocity_commands_become_goals_the_servos_follow(
-    arm: DynamixelArm, clock: LockstepClock, emulator: DynamixelEmulator
+    config: Config, clock: LockstepClock, emulator: DynamixelEmulator, lead_periods: float
 ) -> None:
+    arm = make_arm(config, clock, emulator.port, max_lead_periods=lead_periods)
+    await arm.start()
     await arm.set_torque(True)
     qdot = np.array([0.2, -0.1, 0.15, 0.0, -0.3])
     start = (await arm.read_state()).positions_rad
     await drive(arm, clock, emulator, qdot, 1.0)
     moved = (await arm.read_state()).positions_rad - start
-    # The servos lag their goal by about v·tau (tau = 0.05 s) but hold the commanded speed.
-    assert np.allclose(moved, qdot * (1.0 - 0.05), atol=0.01)
+    await arm.stop()
+    # The servos (tau = 0.05 s) lag their goal by about v·tau. A goal held within one period's
+    # travel (20 ms) of them moves them at about half the speed, never faster; a lead of 4
+    # periods (above tau) lets them hold the commanded speed.
+    if lead_periods == 1.0:
+        assert np.all(np.abs(moved) <= 0.6 * np.abs(qdot) + 2 * RAD_PER_TICK)
+        assert np.all(np.abs(moved) >= 0.4 * np.abs(qdot) - 2 * RAD_PER_TICK)
+    else:
+        assert np.allclose(moved, qdot * (1.0 - 0.05), atol=0.01)
 
 
-async def test_goal_never_runs_far_ahead_of_a_blocked_joint(
-    arm: DynamixelArm, clock: LockstepClock, emulator: DynamixelEmulator
+async def test_goal_never_leads_by_more_than_one_period_at_the_commanded_speed(
+    config: Config, clock: LockstepClock, emulator: DynamixelEmulator
 ) -> None:
+    arm = make_arm(config, clock, emulator.port, max_lead_periods=1.0)  # the default
+    await arm.start()
     await arm.set_torque(True)
     emulator.servos[IDS[1]].external = True  # an obstacle: the shoulder does not move
-    await drive(arm, clock, emulator, np.array([0.0, 0.5, 0.0, 0.0, 0.0]), 2.0)
+    qdot_rps = 0.5
+    await drive(arm, clock, emulator, np.array([0.0, qdot_rps, 0.0, 0.0, 0.0]), 2.0)
     servo = emulator.servos[IDS[1]]
     lead_rad = abs(servo.goal_ticks - servo.present_ticks) * RAD_PER_TICK
-    max_speed = 1.0  # robot.joints[1].max_speed
-    assert 0.15 < lead_rad <= max_speed * 0.2 + RAD_PER_TICK
+    await arm.stop()
+    # What the servo was last told is what it does if the host stalls now: one period's travel.
+    assert 0.5 * qdot_rps * 0.02 < lead_rad <= qdot_rps * 0.02 + 2 * RAD_PER_TICK
 
 
 async def test_joint_limits_bound_the_goals(
     arm: DynamixelArm, clock: LockstepClock, emulator: DynamixelEmulator, config: Config
 ) -> None:
     await arm.set_torque(True)
-    await drive(arm, clock, emulator, np.array([0.0, 0.0, 0.0, 1.5, 0.0]), 2.0)
+    await drive(arm, clock, emulator, np.array([0.0, 0.0, 0.0, 1.5, 0.0]), 4.0)
     q = (await arm.read_state()).positions_rad
     assert q[3] == pytest.approx(config.robot.joints[3].max, abs=2 * RAD_PER_TICK)
 

@@ -25,7 +25,7 @@ from wheelarm.clock import LockstepClock
 from wheelarm.config import Config, load_config
 from wheelarm.drivers import DriverContext
 
-from .servo_rig import joint_options
+from .servo_rig import FOLLOWING_LEAD_PERIODS, joint_options
 
 ROOT = Path(__file__).resolve().parents[2]
 RAD_PER_TICK = 2 * np.pi / 4096
@@ -86,6 +86,7 @@ async def rig() -> AsyncIterator[Rig]:
                 "joints": joint_options(),
                 "timeout_s": TIMEOUT_S,
                 "retries": RETRIES,
+                "max_lead_periods": FOLLOWING_LEAD_PERIODS,
             }
         )
         arm = DynamixelArm(opts, DriverContext(clock, config, {}))
@@ -206,6 +207,7 @@ async def test_full_press_with_the_dynamixel_driver_in_the_closed_loop(
         "joints": joint_options(),
         "timeout_s": TIMEOUT_S,
         "retries": RETRIES,
+        "max_lead_periods": FOLLOWING_LEAD_PERIODS,
     }
     config = sim_config(f"drivers.arm={json.dumps(arm_section)}")
     app = App(config, clock=clock, token="test")

@@ -16,7 +16,7 @@ from wheelarm.clock import LockstepClock
 from wheelarm.config import Config
 from wheelarm.errors import HardwareFaultError
 
-from .servo_rig import HOME_Q, IDS, context, joint_options, servos_at
+from .servo_rig import FOLLOWING_LEAD_PERIODS, HOME_Q, IDS, context, joint_options, servos_at
 
 VARIANTS = {
     "sts": {"endian": "little", "ticks": 4096.0, "options": {}},
@@ -49,7 +49,13 @@ def make_arm(
     for j in joints:
         j["offset_ticks"] = round(j["offset_ticks"] * scale)
     # A generous answer timeout: the emulator thread competes with a loaded CI machine.
-    opts = {"port": emulator.port, "joints": joints, "timeout_s": 0.25, **variant["options"]}
+    opts = {
+        "port": emulator.port,
+        "joints": joints,
+        "timeout_s": 0.25,
+        "max_lead_periods": FOLLOWING_LEAD_PERIODS,
+        **variant["options"],
+    }
     return FeetechArm(FeetechOptions.model_validate(opts), context(config, clock))
 
 
