@@ -118,11 +118,13 @@ control:
   start_blend_rate: 4.0         # continuous start: initial velocity mismatch decays as exp(-rate·t) (1/s)
   angular_weight_m: 0.2         # length turning rotation rates into speeds for the Jacobian's condition number (m)
   speed_headroom: 0.1           # fraction of robot.max_tip_speed_mps held back for model error and servo lag (-)
+  backoff_m: 0.01               # a force at or above task.max_force_n (or the sensor's full scale), in any mode, backs the finger off this far along its axis, then it holds in fault (m)
+  backoff_speed_mps: 0.03       # speed of that back-off (m/s)
 
 task:
   standoff_m: 0.05          # finger-to-button distance before the guarded press (m)
   press_speed_mps: 0.02     # guarded straight press speed along the panel normal (m/s)
-  contact_search_m: 0.006   # abort when no contact this far past where the button should be (m)
+  contact_search_m: 0.004   # abort when no contact this far past where the button should be; at most press_travel_m, since with a dead sensor this is how far the finger goes past the surface (m)
   press_travel_m: 0.005     # after the first touch, push at most this much further to reach press_force_n (m)
   press_force_n: 3.0        # stop pushing at this force (N)
   max_force_n: 8.0          # absolute force limit: above it the arm backs off and aborts (N)
@@ -149,6 +151,7 @@ sim:
   sonar_cone_deg: 15.0     # sonar beam full cone angle (deg)
   image_noise: 2.0         # camera sensor noise std (grey levels)
   servo_lag_s: 0.05        # servo first-order time constant (s)
+  servo_watchdog_s: 0.06   # the servos stop by themselves this long after the last velocity command, as a real bus watchdog does (s)
   backlash_rad: 0.002      # gear backlash per joint (rad)
   encoder_ticks_per_rev: 4096   # encoder resolution (ticks/rev)
   button_actuation_n: 2.0  # force that registers a button press (N)

@@ -30,6 +30,7 @@ const MOTION_WORDS = {
   halt_singularity: "Arm stretched out: it will not go further that way — move back",
   joint_bound: "A joint is at its limit: move another way",
   unpowered: "Arm is off (power)",
+  contact: "The finger touches something: it will not go further that way — move it back",
 };
 
 const SONAR_WORDS = {
@@ -52,6 +53,8 @@ export function headline(status) {
     else text = `Gave up on the press${last.reason ? `: ${last.reason}` : ""}.`;
   }
   if (status.state === "fault" && status.fault) text = `Problem: ${status.fault}. The arm is halted.`;
+  const backoff = status.motion?.mode === "backoff" ? status.motion.backoff : null;
+  if (backoff) text = `Problem: ${backoff}. Backing the finger off…`;
   // While jogging, what limits the motion is the news: "Moving the camera" would be false.
   const motion = motionWords(status);
   if (status.state === "jogging" && motion) text = `${motion}.`;

@@ -201,3 +201,51 @@ def test_a_signal_halts_the_arm_and_exits_cleanly(sig: signal.Signals) -> None:
         _signal_and_expect_clean_exit(app, sig)
     finally:
         app.kill()
+
+
+def _touch_central_button(app: RunningApp) -> dict[str, Any]:
+    button, frame_seq = _visible_button(app)
+    x, y = button["pixel"]
+    status, body = app.call("POST", "/api/target", {"x": x, "y": y, "frame_seq": frame_seq})
+    assert status == 202, body
+    return button
+
+
+def _wait_for_first_touch(app: RunningApp, limit_s: float = 60.0) -> None:
+    deadline = time.monotonic() + limit_s
+    while time.monotonic() < deadline:
+        if app.get("/api/sim/truth")["force_n"] > 0.0:
+            return
+        status = app.get("/api/status")
+        if status["last_task"] is not None and status["state"] in FINAL_STATES:
+            pytest.fail(f"the task ended before the finger touched: {status['last_task']}")
+        time.sleep(0.01)
+    pytest.fail(f"no touch within {limit_s:.0f} s on the real clock:\n{app.tail()}")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["SIGSTOP", "host_stall"])
+def test_a_host_frozen_at_first_contact_stays_below_the_force_limit(how: str) -> None:
+    """On the real clock the servos go on doing what they were last told while the app is
+    frozen (the whole process stopped, or its event loop blocked): their watchdog must hold
+    the force below the limit."""
+    app = RunningApp([f"sim.seed={SEED}"])
+    try:
+        _touch_central_button(app)
+        _wait_for_first_touch(app)
+        if how == "SIGSTOP":
+            app.proc.send_signal(signal.SIGSTOP)
+            time.sleep(0.5)
+            app.proc.send_signal(signal.SIGCONT)
+        else:
+            status, body = app.call(
+                "POST", "/api/sim/fault", {"kind": "host_stall", "duration_s": 0.5}
+            )
+            assert status == 200, body
+        final = _wait_for_task_end(app)
+        truth = app.get("/api/sim/truth")
+        limit = load_config(REPO / "config.yaml").task.max_force_n
+        assert truth["max_force_n"] <= limit, (final["last_task"], truth["presses"])
+        assert not truth["collisions"], truth["collisions"]
+    finally:
+        app.kill()

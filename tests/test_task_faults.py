@@ -66,16 +66,20 @@ async def test_servo_bus_timeout_halts_reports_and_recovers() -> None:
         await sim.close()
 
 
-async def test_stuck_contact_sensor_aborts_the_press() -> None:
+async def test_a_sensor_stuck_at_zero_is_caught_within_the_press_travel() -> None:
     sim = await start_sim()
     try:
         await sim.touch()
         await sim.until(lambda: sim.app.state == "pressing", 40, "press start")
-        sim.world.inject_fault("contact_stuck")
+        sim.world.inject_fault("contact_stuck")  # stuck at what it reads now: nothing
         await sim.until(lambda: sim.app.task is None, 20, "abort with a stuck sensor")
         last = sim.app.last_task
         assert last is not None and last.outcome == "aborted"
-        assert "no contact within" in str(last.reason)
+        assert last.reason == "the finger sensor did not respond: check the sensor and its cable"
+        truth = sim.truth()
+        task = sim.app.config.task
+        assert truth["max_force_n"] <= task.max_force_n
+        assert 0.0 < truth["max_depth_m"] <= task.press_travel_m
         fingertip = np.asarray(sim.truth()["fingertip_base_m"])
         wall = sim.truth()["wall"]
         clearance = float(np.dot(fingertip - np.asarray(wall["point_base_m"]), wall["normal_base"]))

@@ -2,21 +2,17 @@
 
 from __future__ import annotations
 
-from wheelarm.task import (
-    MAX_SEARCH_BEYOND_STANDOFF_M,
-    SETTLED_M,
-    SONAR_SEARCH_MARGIN_M,
-    SettleTimer,
-    search_reach_m,
-)
+from wheelarm.task import SETTLED_M, STUCK_WINDOW, FrozenReading, SettleTimer
 
 
-def test_the_sonar_only_lengthens_the_search_up_to_a_bound() -> None:
-    assert search_reach_m(0.05, 0.006, None) == 0.056
-    assert search_reach_m(0.05, 0.006, 0.045) == 0.056  # surface nearer: vision's bound holds
-    assert search_reach_m(0.05, 0.006, 0.058) == 0.058 + SONAR_SEARCH_MARGIN_M
-    assert search_reach_m(0.05, 0.006, 0.2) == 0.05 + MAX_SEARCH_BEYOND_STANDOFF_M
-    assert search_reach_m(0.05, 0.006, float("nan")) == 0.056
+def test_a_loaded_reading_frozen_bit_for_bit_is_stuck() -> None:
+    frozen = FrozenReading()
+    assert not any(frozen.update(0.31) for _ in range(STUCK_WINDOW - 1))
+    assert frozen.update(0.31)
+    noisy = FrozenReading()
+    assert not any(noisy.update(0.31 + 1e-4 * (i % 2)) for i in range(3 * STUCK_WINDOW))
+    unloaded = FrozenReading()  # an unloaded FSR reads exactly zero: that alone is no fault
+    assert not any(unloaded.update(0.0) for _ in range(3 * STUCK_WINDOW))
 
 
 def test_the_approach_counts_as_settled_after_a_second_inside_the_band() -> None:

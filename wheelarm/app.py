@@ -150,7 +150,14 @@ class App:
         targets = cast("Topic[CameraTarget]", self.vision.target_cam)
         topics = self.topics
         self.control = ControlLoop(
-            self.arm, self.clock, self.config, targets, topics.joints, frames=topics.frames
+            self.arm,
+            self.clock,
+            self.config,
+            targets,
+            topics.joints,
+            frames=topics.frames,
+            contact=self.contact,
+            contacts=topics.contacts,
         )
         self.model = self.control.model
         self._spawn_stages()
@@ -164,7 +171,6 @@ class App:
     def _spawn_stages(self) -> None:
         self.supervisor.spawn("frame grab", self._frame_grab)
         self.supervisor.spawn("sonar poll", self._sonar_poll)
-        self.supervisor.spawn("contact poll", self._contact_poll)
         self.supervisor.spawn("control loop", self.control.run)
         for name, factory in self.vision.stages().items():
             self.supervisor.spawn(name, factory)
@@ -197,14 +203,6 @@ class App:
             reading = await self.range_sensor.read()
             self._recent_ranges.add(reading)
             self.topics.ranges.publish(reading)
-
-    async def _contact_poll(self) -> None:
-        period_s = 0.01
-        next_t = self.clock.now()
-        while True:
-            self.topics.contacts.publish(await self.contact.read())
-            next_t += period_s
-            await self.clock.sleep_until(next_t)
 
     # supervision ---------------------------------------------------------------------------
 

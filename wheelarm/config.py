@@ -215,6 +215,12 @@ class ControlConfig(Section):
     speed_headroom: float = Field(
         0.1, ge=0, lt=0.5, description="fraction of robot.max_tip_speed_mps kept for model error"
     )
+    backoff_m: float = Field(
+        0.01, gt=0, le=0.05, description="too much force: the finger backs off this far (m)"
+    )
+    backoff_speed_mps: float = Field(
+        0.03, gt=0, le=0.1, description="speed of that back-off along the finger axis (m/s)"
+    )
 
     @model_validator(mode="after")
     def _halt_above_slowdown(self) -> ControlConfig:
@@ -229,7 +235,7 @@ class TaskConfig(Section):
     standoff_m: float = Field(0.05, gt=0, description="finger to button before the press")
     press_speed_mps: float = Field(0.02, gt=0, le=0.05, description="guarded approach speed")
     contact_search_m: float = Field(
-        0.006, gt=0, description="abort if no contact this far past the expected surface"
+        0.004, gt=0, description="abort if no contact this far past the expected surface"
     )
     press_travel_m: float = Field(
         0.005, gt=0, description="after the first touch, push at most this far for the force"
@@ -244,6 +250,9 @@ class TaskConfig(Section):
     def _press_below_max(self) -> TaskConfig:
         if self.press_force_n >= self.max_force_n:
             raise ValueError("press_force_n must be below max_force_n")
+        if self.contact_search_m > self.press_travel_m:
+            # With a dead sensor the search is all the travel past the surface there is.
+            raise ValueError("contact_search_m must not exceed press_travel_m")
         return self
 
 
@@ -294,6 +303,9 @@ class SimConfig(Section):
     sonar_cone_deg: float = Field(15.0, gt=0, lt=90)
     image_noise: float = Field(2.0, ge=0, description="pixel noise std (grey levels)")
     servo_lag_s: float = Field(0.05, ge=0, description="first-order servo time constant")
+    servo_watchdog_s: float = Field(
+        0.06, gt=0, le=1.0, description="servos stop by themselves this long after the last command"
+    )
     backlash_rad: float = Field(0.002, ge=0)
     encoder_ticks_per_rev: int = Field(4096, ge=16)
     button_actuation_n: float = Field(2.0, gt=0, description="force that registers a press")

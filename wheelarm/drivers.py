@@ -83,11 +83,18 @@ class JointState:
 
 @dataclass(frozen=True)
 class ArmCapabilities:
-    """What an arm driver can do."""
+    """What an arm driver can do.
+
+    ``coast_s``: how long the servos go on doing the last command if the host stops sending
+    (a velocity device's watchdog; a position device's goal lead in seconds of travel at the
+    commanded speed). The press subtracts ``speed · coast_s`` from its travel so that a stall
+    at any moment still stays within ``task.press_travel_m``.
+    """
 
     n_joints: int
     has_feedback: bool = True
     velocity_mode: bool = True
+    coast_s: float = 0.0
 
 
 @dataclass

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -22,7 +23,7 @@ import numpy as np
 
 from wheelarm.clock import Clock
 from wheelarm.config import Config
-from wheelarm.control.loop import ControlLoop, ControlStatus
+from wheelarm.control.loop import ControlLoop, ControlStatus, MotionRefusedError
 from wheelarm.drivers import ContactReading, Frame, JointState
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
@@ -42,14 +43,14 @@ MAPPING_TIMEOUT_S = 20.0
 APPROACH_TIMEOUT_S = 25.0
 RETRACT_TIMEOUT_S = 15.0
 FROZEN_CAMERA_S = 0.5  # no new frame for this long: the camera is not delivering
-STUCK_WINDOW = 40  # contact readings (≈0.4 s) that must all be bit-identical to call it stuck
+STUCK_WINDOW = 20  # contact readings (0.4 s at 50 Hz) all bit-identical: the sensor is stuck
 EXPLORE_SPEED_MPS = 0.04
-# The sonar may lengthen the search for the first touch (never beyond this past the standoff):
-# only when it, too, says the surface is further than the vision thinks.
-MAX_SEARCH_BEYOND_STANDOFF_M = 0.015
-SONAR_SEARCH_MARGIN_M = 0.003
 SONAR_MAX_AGE_S = 0.5
 SONAR_MIN_READINGS = 3
+# A stroke that found nothing waits this long for sonar readings taken after it stopped; the
+# finger this close to the panel by them (or past it) means the sensor failed, not the vision.
+SENSOR_CHECK_S = 0.5
+SENSOR_PAST_SURFACE_M = 0.001
 # PBVS near its goal but never inside the fine thresholds (target jitter, a stiff joint): held
 # this close this long, the finger is in front of the button; the press follows the button
 # sideways anyway.
@@ -106,19 +107,16 @@ class TaskInputs:
     ranges: RangeWindow | None = None
 
 
-def search_reach_m(standoff_m: float, contact_search_m: float, sonar_gap_m: float | None) -> float:
-    """How far the press may travel looking for the first touch.
+class FrozenReading:
+    """True once ``STUCK_WINDOW`` loaded readings in a row are bit-identical (a stuck sensor)."""
 
-    The vision puts the surface ``standoff_m`` ahead; ``sonar_gap_m`` is the finger-to-surface
-    distance by the sonar (None: no reading). The search ends ``contact_search_m`` past the
-    vision's surface, or past the sonar's when that is further, up to a hard bound.
-    """
-    reach = standoff_m + contact_search_m
-    if sonar_gap_m is None or not math.isfinite(sonar_gap_m):
-        return reach
-    return min(
-        max(reach, sonar_gap_m + SONAR_SEARCH_MARGIN_M), standoff_m + MAX_SEARCH_BEYOND_STANDOFF_M
-    )
+    def __init__(self) -> None:
+        self._recent: deque[float] = deque(maxlen=STUCK_WINDOW)
+
+    def update(self, force: float) -> bool:
+        self._recent.append(force)
+        full = len(self._recent) == STUCK_WINDOW
+        return full and self._recent[0] > 0 and len(set(self._recent)) == 1
 
 
 class SettleTimer:
@@ -183,6 +181,13 @@ class PressTask:
             if abort.retract:
                 await self._safe_retract()
             return self._result("aborted", abort.reason)
+        except MotionRefusedError:
+            # The arm faulted (or began backing off) between two of the task's checks.
+            backoff = self.io.control.backoff_reason
+            fault = self.io.control.fault
+            reason = f"{backoff}: the finger backed off" if backoff else f"the arm stopped: {fault}"
+            log.info("press task aborted: %s", reason)
+            return self._result("aborted", reason)
         except TaskStopped:
             # The app has already halted the arm; nothing moves any more.
             if self._halt_reason is not None:
@@ -263,39 +268,46 @@ class PressTask:
             )
         self.io.control.hold()
         await self.io.clock.sleep(POLL_S)
-        reach_m = search_reach_m(self.cfg.standoff_m, self.cfg.contact_search_m, self.sonar_gap_m())
+        # With a dead sensor the search is all the travel past the surface there is: it ends
+        # contact_search_m past where the vision puts the button. Both it and the push after
+        # the first touch leave room for what the servos do on their own if the host stalls.
+        travel_m = self.cfg.press_travel_m - self.cfg.press_speed_mps * self.coast_s()
+        reach_m = self.cfg.standoff_m + min(self.cfg.contact_search_m, travel_m)
         self.io.control.guarded_move(
             None,
             self.cfg.press_speed_mps,
             reach_m,
             self._pressed,
             touched=self._touching,
-            after_touch_m=self.cfg.press_travel_m,
+            after_touch_m=travel_m,
             follow_target=True,
+            pushes=True,
         )
-        recent: list[float] = []
+        await self._press_stroke(reach_m)
+        self._pressed_at_s = self.io.clock.now()
+        hold_until = self.io.clock.now() + self.cfg.hold_s
+        while self.io.clock.now() < hold_until:
+            await self.io.clock.sleep(POLL_S / 2)
+            self._check_stop_or_cancel()
+            self._note_force()
+
+    async def _press_stroke(self, reach_m: float) -> None:
+        """Until the press force is reached; aborts when the stroke ends without it."""
+        frozen = FrozenReading()
         done_since_s: float | None = None
         while True:
             await self.io.clock.sleep(POLL_S / 2)
             self._check_stop_or_cancel()
-            reading = self.io.contacts.latest()
-            force_n = self._force_n(reading)
-            self._peak_force_n = max(self._peak_force_n, force_n)
-            if force_n > self.cfg.max_force_n:
-                raise TaskAbort(f"pressed too hard ({force_n:.1f} N): backed off")
-            if reading is not None:
-                recent = [*recent[-(STUCK_WINDOW - 1) :], reading.force]
-                if len(recent) == STUCK_WINDOW and recent[0] > 0 and len(set(recent)) == 1:
-                    raise TaskAbort(
-                        "the finger sensor reading is frozen: check the sensor and its cable"
-                    )
+            reading = self._note_force()
+            if reading is not None and frozen.update(reading.force):
+                raise TaskAbort(
+                    "the finger sensor reading is frozen: check the sensor and its cable"
+                )
             status = self._control_status()
             if status is None or status.mode != "guarded":
-                if self.io.control.mode == "fault":
-                    raise TaskAbort(f"the arm stopped: {self.io.control.fault}", retract=False)
                 continue
             if status.guard_triggered:
-                break
+                return
             if status.move_done and status.touched_at_m is not None:
                 raise TaskAbort(
                     f"the button did not give way: {self.cfg.press_force_n:.0f} N not reached "
@@ -307,24 +319,44 @@ class PressTask:
             # nothing extends it, the search is over all the same.
             late_touch = self._touching() and self.io.clock.now() - (done_since_s or 0.0) < 0.2
             if status.move_done and not late_touch:
-                raise TaskAbort(
-                    f"no contact within {reach_m * 100:.1f} cm: the button is not where it "
-                    "looked, or the finger sensor does not respond"
-                )
-        self._pressed_at_s = self.io.clock.now()
-        hold_until = self.io.clock.now() + self.cfg.hold_s
-        while self.io.clock.now() < hold_until:
-            await self.io.clock.sleep(POLL_S / 2)
-            force_n = self._force_n(self.io.contacts.latest())
-            self._peak_force_n = max(self._peak_force_n, force_n)
-            if force_n > self.cfg.max_force_n:
-                raise TaskAbort(f"pressed too hard ({force_n:.1f} N): backed off")
+                raise TaskAbort(await self._no_touch_reason(reach_m))
+
+    async def _no_touch_reason(self, reach_m: float) -> str:
+        """Why the stroke found nothing: the sensor, when the sonar puts the finger at the panel.
+
+        The sonar reads the panel directly; a few readings taken after the stroke stopped tell
+        whether the finger must be touching it although the sensor says nothing.
+        """
+        stopped_s = self.io.clock.now()
+        gap_m: float | None = None
+        while self.io.clock.now() - stopped_s < SENSOR_CHECK_S:
+            await self.io.clock.sleep(POLL_S)
+            self._check_stop_or_cancel()
+            gap_m = self.sonar_gap_m(max_age_s=self.io.clock.now() - stopped_s)
+            if gap_m is not None:
+                break
+        if gap_m is not None and gap_m <= SENSOR_PAST_SURFACE_M:
+            log.warning("no touch sensed with the sonar %.1f mm from the panel", 1000 * gap_m)
+            return "the finger sensor did not respond: check the sensor and its cable"
+        return (
+            f"no contact within {reach_m * 100:.1f} cm: the button is not where it looked, "
+            "or the finger sensor does not respond"
+        )
+
+    def coast_s(self) -> float:
+        """How long the servos go on by themselves when the host stops (their watchdog)."""
+        return self.io.control.arm.capabilities.coast_s
+
+    def _note_force(self) -> ContactReading | None:
+        reading = self.io.contacts.latest()
+        self._peak_force_n = max(self._peak_force_n, self._force_n(reading))
+        return reading
 
     async def _retracting(self, home: bool) -> None:
         self._enter("retracting")
         back_m = self.cfg.standoff_m
         self.io.control.guarded_move(
-            -self.io.control.limiter.finger_axis_in_camera, self.cfg.press_speed_mps * 3, back_m
+            -self.io.control.finger_axis_cam, self.cfg.press_speed_mps * 3, back_m
         )
         await self._wait_move(RETRACT_TIMEOUT_S)
         if home and self._start_q is not None:
@@ -349,7 +381,7 @@ class PressTask:
     async def _safe_retract(self) -> None:
         """After an abort: back off along the finger axis; never raise."""
         try:
-            if self.io.control.mode in ("fault", "stopped"):
+            if self.io.control.mode in ("fault", "stopped", "backoff"):
                 return
             joints = self.io.joints.latest()
             if joints is None or self._start_q is None:
@@ -357,6 +389,8 @@ class PressTask:
                 return
             await self._retracting(home=True)
             self.io.control.hold()
+        except (TaskAbort, TaskStopped, MotionRefusedError):
+            pass  # the arm halted itself meanwhile: nothing more to move
         except Exception:
             log.exception("retract after abort failed")
             self.io.control.stop()
@@ -366,10 +400,7 @@ class PressTask:
         await self.io.clock.sleep(2 * POLL_S)
         while True:
             await self.io.clock.sleep(POLL_S)
-            if self.io.control.mode == "fault":
-                raise TaskAbort(f"the arm stopped: {self.io.control.fault}", retract=False)
-            if self.io.control.mode == "stopped":
-                raise TaskStopped
+            self._check_halted()
             status = self._control_status()
             if status is not None and status.mode == "guarded" and status.move_done:
                 return
@@ -383,12 +414,13 @@ class PressTask:
         reading = self.io.contacts.latest()
         return self._force_n(reading) >= self.cfg.press_force_n
 
-    def sonar_gap_m(self) -> float | None:
-        """Finger-to-panel distance along the panel normal by the sonar, if it has readings."""
+    def sonar_gap_m(self, max_age_s: float = SONAR_MAX_AGE_S) -> float | None:
+        """Finger-to-panel distance along the panel normal by the sonar, if it has readings
+        (the median of at least ``SONAR_MIN_READINGS`` of the last ``max_age_s``)."""
         target = self.io.vision.target_cam.latest()
         if self.io.ranges is None or target is None:
             return None
-        range_m = self.io.ranges.median_m(self.io.clock.now(), SONAR_MAX_AGE_S, SONAR_MIN_READINGS)
+        range_m = self.io.ranges.median_m(self.io.clock.now(), max_age_s, SONAR_MIN_READINGS)
         if range_m is None:
             return None
         mounts = self.io.model.mounts
@@ -421,12 +453,19 @@ class PressTask:
         )
 
     def _check_stop_or_cancel(self) -> None:
-        if self.io.control.mode == "stopped":
-            raise TaskStopped
-        if self.io.control.mode == "fault":
-            raise TaskAbort(f"the arm stopped: {self.io.control.fault}", retract=False)
+        self._check_halted()
         if self._cancel_reason is not None:
             raise TaskAbort(self._cancel_reason)
+
+    def _check_halted(self) -> None:
+        """Raise when the arm stopped moving for the task: STOP, a back-off or a fault."""
+        if self.io.control.stopped_underneath:
+            raise TaskStopped
+        backoff = self.io.control.backoff_reason
+        if self.io.control.mode == "backoff":
+            raise TaskAbort(f"{backoff}: the finger backed off", retract=False)
+        if self.io.control.mode == "fault":
+            raise TaskAbort(f"the arm stopped: {self.io.control.fault}", retract=False)
 
     def _check_common(self, allow_lost: bool) -> None:
         self._check_stop_or_cancel()

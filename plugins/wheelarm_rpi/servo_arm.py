@@ -115,10 +115,12 @@ class ServoArm(ArmDriver):
         except ValueError as exc:
             raise ConfigError([f"drivers.arm.joints: {exc}"]) from exc
         self.ids = self.joint_map.ids
-        self.capabilities = ArmCapabilities(n_joints=len(self.ids))
+        self._period_s = 1.0 / context.config.control.rate_hz
+        self.capabilities = ArmCapabilities(
+            n_joints=len(self.ids), coast_s=options.max_lead_periods * self._period_s
+        )
         self.backend: ServoBackend = self.make_backend()
         self._max_speed = np.array([j.max_speed for j in robot.joints])
-        self._period_s = 1.0 / context.config.control.rate_hz
         self._lock = threading.RLock()
         self._connected = False
         self._torque_on = False

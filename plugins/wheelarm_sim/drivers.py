@@ -154,7 +154,9 @@ class SimArm(_SimDriver, ArmDriver):
 
     async def start(self) -> None:
         world = await self._attach()
-        self.capabilities = ArmCapabilities(n_joints=world.nominal.n)
+        self.capabilities = ArmCapabilities(
+            n_joints=world.nominal.n, coast_s=world.sim.servo_watchdog_s
+        )
 
     async def stop(self) -> None:
         if self._world is not None:

@@ -26,6 +26,16 @@ call from the event loop (web handlers, the task state machine):
   distance is covered (``status.move_done``, ``status.guard_triggered``).
 - ``resume()``: leave ``fault`` (or ``stopped``) into ``hold``; commands are refused in fault.
 
+Contact safety holds in every mode, whatever the task is doing. The writer reads the finger
+sensor every cycle, right after the joints, so the control stage never decides on an older
+reading. While it senses contact no motion goes further into it: the finger tip's velocity
+component along the finger axis is removed (motion away stays possible; only the press stroke,
+``guarded_move(pushes=True)``, may push). The first cycle of that also halts the servos so they do
+not coast on their lag. A force at or above ``task.max_force_n``, or a reading at the sensor's full
+scale ("at least that much"), in any mode, backs the finger off ``control.backoff_m`` along its
+axis (mode ``backoff``), then holds in ``fault`` with the reason. A finger left touching
+something while holding or stopped backs off until the touch clears (at most the same distance).
+
 Every halt of a moving arm (deadman, stale target, singularity, unpowered) also calls
 ``emergency_stop`` once, so the servos hold where they are instead of coasting on their lag. A
 target older than ``control.target_timeout_s``, or a camera frame older than
@@ -54,7 +64,7 @@ from wheelarm.config import Config
 from wheelarm.control.jog import Jogger
 from wheelarm.control.pbvs import CameraTarget, GuardedMove, PbvsController, PbvsStep
 from wheelarm.control.servo import Limit, MotionStatus, ResolvedRate, ServoResult, Twist
-from wheelarm.drivers import ArmDriver, Frame, JointState
+from wheelarm.drivers import ArmDriver, ContactDriver, ContactReading, Frame, JointState
 from wheelarm.errors import HardwareFaultError, WheelarmError
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
@@ -62,7 +72,7 @@ from wheelarm.topics import Topic
 
 log = logging.getLogger(__name__)
 
-Mode = Literal["hold", "jog", "pbvs", "guarded", "stopped", "fault"]
+Mode = Literal["hold", "jog", "pbvs", "guarded", "backoff", "stopped", "fault"]
 
 _JITTER_WINDOW = 500  # periods kept for the jitter percentile (10 s at 50 Hz)
 _HISTORY_S = 1.0  # joint history kept to re-express delayed targets (s)
@@ -91,6 +101,7 @@ class ControlStatus:
     overruns: int  # writer ticks skipped because a cycle came late
     compute_s: float  # wall time of the last control computation
     converged: bool = False
+    backoff: str | None = None  # why the finger is backing off (mode ``backoff``)
     distance_m: float | None = None  # PBVS: finger to its standoff point
     axis_error_rad: float | None = None
     travelled_m: float | None = None  # guarded move
@@ -135,6 +146,37 @@ class _GuardedRequest:
     touched: Callable[[], bool] | None
     after_touch_m: float
     follow_target: bool
+    pushes: bool = False
+
+
+@dataclass(frozen=True)
+class _Backoff:
+    """A back-off in progress: why, and whether it ends in fault or once the touch clears."""
+
+    reason: str
+    relieve: bool
+    then: Mode
+    fault: str | None = None  # the fault to return to (``then`` = ``fault``)
+    hardware: bool = False
+
+
+def reading_force_n(reading: ContactReading, max_force_n: float) -> float:
+    """Newtons of a contact reading; an uncalibrated one against ``max_force_n`` as full scale."""
+    if reading.force_n is not None:
+        return float(reading.force_n)
+    return float(reading.force) * max_force_n
+
+
+def too_hard(reading: ContactReading, max_force_n: float) -> str | None:
+    """Why a reading is over the force limit, in plain words; None when it is not."""
+    if reading.force >= 1.0:
+        if reading.force_n is not None and reading.force_n > 0:
+            return f"pressed too hard (at least {reading.force_n:.0f} N, the sensor's full scale)"
+        return "pressed too hard (the finger sensor reads its full scale)"
+    force_n = reading_force_n(reading, max_force_n)
+    if force_n >= max_force_n:
+        return f"pressed too hard ({force_n:.1f} N; the limit is {max_force_n:.0f} N)"
+    return None
 
 
 class _JointHistory:
@@ -180,8 +222,19 @@ class ControlLoop:
         joints: Topic[JointState] | None = None,
         model: ArmModel | None = None,
         frames: Topic[Frame] | None = None,
+        contact: ContactDriver | None = None,
+        contacts: Topic[ContactReading] | None = None,
     ) -> None:
         self.arm = arm
+        # The finger sensor, read by the writer every cycle (None: no contact safety, tests).
+        self.contact = contact
+        self.contacts: Topic[ContactReading] = contacts or Topic("contacts")
+        self._reading: ContactReading | None = None
+        self._gated = False  # the last cycle removed motion into a contact
+        self._overforce_armed = True
+        self._relieve_armed = True
+        self._backoff: _Backoff | None = None
+        self._hardware_fault = False
         # The camera's frames, when the loop may see them: a frozen or dropped camera halts a
         # PBVS approach within the twist timeout, however young the last target still is.
         self.frames = frames
@@ -207,6 +260,7 @@ class ControlLoop:
         self._after_touch_m = 0.0
         self._touched_at_m: float | None = None
         self._follow_target = False
+        self._pushes = False
         self._move_done = False
         self._guard_triggered = False
         self._commands: Topic[_Command] = Topic("joint_command")
@@ -229,16 +283,38 @@ class ControlLoop:
         """The measured writer periods of the jitter window, oldest first."""
         return np.fromiter(self._periods, float, len(self._periods))
 
+    @property
+    def backoff_reason(self) -> str | None:
+        """Why the finger is backing off right now, or None."""
+        return None if self._backoff is None else self._backoff.reason
+
+    @property
+    def stopped_underneath(self) -> bool:
+        """A STOP is in force, with a touch being relieved before the arm stands still."""
+        backoff = self._backoff
+        return self._mode == "stopped" or (
+            backoff is not None and backoff.relieve and backoff.then == "stopped"
+        )
+
+    @property
+    def finger_axis_cam(self) -> np.ndarray:
+        """The finger's pressing axis in camera axes (nominal mounts)."""
+        return self.limiter.finger_axis_in_camera.copy()
+
     def stop(self) -> None:
         """Halt now from any state; motion stays stopped until the next motion command."""
         self._halt_arm()
         if self._mode != "fault":
             self._mode = "stopped"
+        self._backoff = None
         self._clear_sources()
 
     def resume(self) -> None:
         """Leave ``fault`` or ``stopped``: the arm holds still, ready for commands."""
+        if self._mode == "backoff":
+            return  # the back-off finishes first; it ends in fault or where it started
         self._fault = None
+        self._hardware_fault = False
         self._mode = "hold"
         self._clear_sources()
 
@@ -274,6 +350,7 @@ class ControlLoop:
         touched: Callable[[], bool] | None = None,
         after_touch_m: float = 0.0,
         follow_target: bool = False,
+        pushes: bool = False,
     ) -> None:
         """Move the finger along a straight line at constant speed until done or guarded.
 
@@ -285,6 +362,8 @@ class ControlLoop:
         still gets the travel a press needs. With ``follow_target`` the line is re-aimed
         sideways through each fresh target on ``targets`` until the first touch, so the
         arm's own kinematic errors over the stroke do not move the finger off the button.
+        Only a move with ``pushes`` may go further into a sensed contact (the press stroke);
+        the force limit holds for it too.
         """
         self._require_no_fault()
         task = self.config.task
@@ -303,6 +382,7 @@ class ControlLoop:
             touched=touched,
             after_touch_m=float(after_touch_m),
             follow_target=follow_target,
+            pushes=pushes,
         )
         if direction.shape != (3,) or not np.all(np.isfinite(direction)):
             raise ValueError(f"direction must be 3 finite numbers (got {direction})")
@@ -341,7 +421,10 @@ class ControlLoop:
             try:
                 state = await self.arm.read_state()
             except (HardwareFaultError, OSError, TimeoutError) as exc:
-                self._enter_fault(f"arm read failed: {exc}")
+                self._enter_fault(f"arm read failed: {exc}", hardware=True)
+                tick = self._next_tick(t0, tick)
+                continue
+            if not await self._read_contact():
                 tick = self._next_tick(t0, tick)
                 continue
             seen = self._commands.version
@@ -361,8 +444,22 @@ class ControlLoop:
                 try:
                     await self.arm.command_velocity(qdot)
                 except (HardwareFaultError, OSError, TimeoutError) as exc:
-                    self._enter_fault(f"arm write failed: {exc}")
+                    self._enter_fault(f"arm write failed: {exc}", hardware=True)
             tick = self._next_tick(t0, tick)
+
+    async def _read_contact(self) -> bool:
+        """Read the finger sensor for this cycle; False (and fault) when it cannot be read."""
+        if self.contact is None:
+            return True
+        try:
+            reading = await self.contact.read()
+        except Exception as exc:  # any failure of the sensor is a reason to stop
+            self._reading = None
+            self._enter_fault(f"finger sensor read failed: {exc}", hardware=True)
+            return False
+        self._reading = reading
+        self.contacts.publish(reading)
+        return True
 
     async def run_controller(self) -> None:
         """Control stage: one limited joint command per new joint state."""
@@ -373,9 +470,15 @@ class ControlLoop:
             report = _SourceReport()
             was_moving = bool(self.limiter.last_qdot.any())
             result = self._cycle(state, report)
+            gated = result.limited_by == "contact"
             if result.limited_by == "halt" and was_moving:
                 # A halt holds position now: a zero velocity alone lets servos coast on their lag.
                 self._halt_arm()
+            elif gated and not self._gated and was_moving:
+                # Touching while moving into it: stop the servos' lag too, keep the way out.
+                self._halt_arm()
+                self.limiter.reset(result.qdot_rps)
+            self._gated = gated
             self._commands.publish(_Command(result.qdot_rps, self.clock.now()))
             compute_s = time.perf_counter() - started
             self.status.publish(self._make_status(result, report, compute_s))
@@ -388,18 +491,88 @@ class ControlLoop:
         self._history.add(state.stamp_s, q)
         dt = self.period_s
         powered = state.torque_on
+        self._watch_contact(powered)
         mode = self._mode
         if mode in ("stopped", "fault"):
             return self.limiter.halt("unpowered" if not powered else "ok", q)
+        block = self._blocked_axis()
         if mode == "jog":
             if not self.jogger.active(now):
                 return self.limiter.halt("stale_command", q)
-            return self.limiter.solve(q, self.jogger.twist(), dt, powered=powered)
+            return self.limiter.solve(
+                q, self.jogger.twist(), dt, powered=powered, blocked_axis_cam=block
+            )
         if mode == "pbvs":
             return self._pbvs_cycle(q, now, powered, report)
-        if mode == "guarded":
+        if mode in ("guarded", "backoff"):
             return self._guarded_cycle(q, powered, report)
-        return self.limiter.solve(q, Twist.zero(), dt, powered=powered)
+        return self.limiter.solve(q, Twist.zero(), dt, powered=powered, blocked_axis_cam=block)
+
+    def _blocked_axis(self) -> np.ndarray | None:
+        """The finger axis while the sensor senses contact (no motion further along it)."""
+        reading = self._reading
+        if reading is None or not reading.contact:
+            return None
+        return self.limiter.finger_axis_in_camera
+
+    def _watch_contact(self, powered: bool) -> None:
+        """Back off on too much force in any mode; relieve a touch left behind."""
+        reading = self._reading
+        if reading is None:
+            return
+        if not reading.contact:
+            self._overforce_armed = self._relieve_armed = True
+        if not powered or self._mode == "backoff":
+            return
+        if self._hardware_fault:
+            # The arm answered this cycle: a touch the fault left behind can be freed now.
+            if reading.contact and self._relieve_armed:
+                self._relieve_armed = False
+                log.info("the finger was left touching something: backing off until it is free")
+                self._start_backoff("the finger was left touching something", relieve=True)
+            return
+        reason = too_hard(reading, self.config.task.max_force_n)
+        if reason is not None and self._overforce_armed:
+            self._overforce_armed = False
+            log.warning("%s: backing off", reason)
+            self._start_backoff(reason, relieve=False)
+        elif reading.contact and self._relieve_armed and self._mode in ("hold", "stopped"):
+            self._relieve_armed = False
+            log.info("the finger was left touching something: backing off until it is free")
+            self._start_backoff("the finger was left touching something", relieve=True)
+
+    def _start_backoff(self, reason: str, relieve: bool) -> None:
+        then: Mode = self._mode if self._mode in ("hold", "stopped", "fault") else "hold"
+        fault, hardware = self._fault, self._hardware_fault
+        self._halt_arm()
+        self._clear_sources()
+        axis = self.limiter.finger_axis_in_camera
+        self._guarded_request = _GuardedRequest(
+            direction_cam=-axis,
+            speed_mps=self.config.control.backoff_speed_mps,
+            distance_m=self.config.control.backoff_m,
+            guard=(lambda: not self._touching()) if relieve else None,
+            touched=None,
+            after_touch_m=0.0,
+            follow_target=False,
+        )
+        self._backoff = _Backoff(reason, relieve, then, fault, hardware)
+        self._mode = "backoff"
+
+    def _touching(self) -> bool:
+        return self._reading is not None and self._reading.contact
+
+    def _finish_backoff(self) -> None:
+        backoff, self._backoff = self._backoff, None
+        assert backoff is not None
+        self._clear_sources()
+        if backoff.relieve:
+            self._mode = backoff.then
+            self._fault, self._hardware_fault = backoff.fault, backoff.hardware
+            return
+        self._mode = "hold"  # so that _enter_fault records it
+        backoff_cm = 100.0 * self.config.control.backoff_m
+        self._enter_fault(f"{backoff.reason}: backed off {backoff_cm:.0f} cm")
 
     def _pbvs_cycle(
         self,
@@ -432,7 +605,12 @@ class ControlLoop:
         report.distance_m = step.distance_m
         report.axis_error_rad = step.axis_error_rad
         result = self.limiter.solve(
-            q, step.twist, self.period_s, command_age_s=age, timeout_s=timeout_s
+            q,
+            step.twist,
+            self.period_s,
+            command_age_s=age,
+            timeout_s=timeout_s,
+            blocked_axis_cam=self._blocked_axis(),
         )
         if result.limited_by == "halt":
             self._pbvs_running = False
@@ -466,6 +644,7 @@ class ControlLoop:
             self._after_touch_m = req.after_touch_m
             self._touched_at_m = None
             self._follow_target = req.follow_target
+            self._pushes = req.pushes
             self._guarded_request = None
         assert self._guarded is not None
         self._extend_on_touch()
@@ -478,9 +657,8 @@ class ControlLoop:
                 # A guard that cannot answer is treated as tripped: stopping is the safe side.
                 log.exception("guard of the guarded move failed; stopping the move")
                 self._guard_triggered = True
-        if self._guard_triggered or self._move_done:
-            twist = Twist.zero("finger")
-        else:
+        twist = Twist.zero("finger")
+        if not (self._guard_triggered or self._move_done):
             step = self._guarded.update(self.model.forward(q, "finger"), self.period_s)
             self._move_done = step.done
             twist = step.twist
@@ -488,7 +666,13 @@ class ControlLoop:
         report.move_done = self._move_done
         report.guard_triggered = self._guard_triggered
         report.touched_at_m = self._touched_at_m
-        return self.limiter.solve(q, twist, self.period_s, powered=powered)
+        if self._move_done or self._guard_triggered:
+            if self._mode == "backoff":
+                self._finish_backoff()
+            # The line ends here: servos that coasted on their lag would push on past it.
+            return self.limiter.halt("ok" if powered else "unpowered", q)
+        block = None if self._pushes else self._blocked_axis()
+        return self.limiter.solve(q, twist, self.period_s, powered=powered, blocked_axis_cam=block)
 
     def _aim_at_target(self, q: np.ndarray) -> None:
         assert self._guarded is not None
@@ -590,19 +774,24 @@ class ControlLoop:
         self._touched = None
         self._touched_at_m = None
         self._follow_target = False
+        self._pushes = False
         self._move_done = False
         self._guard_triggered = False
 
     def _require_no_fault(self) -> None:
         if self._mode == "fault":
             raise MotionRefusedError(f"the arm is in fault ({self._fault}); call resume() first")
+        if self._mode == "backoff":
+            raise MotionRefusedError(f"the finger is backing off ({self.backoff_reason})")
 
-    def _enter_fault(self, message: str) -> None:
+    def _enter_fault(self, message: str, hardware: bool = False) -> None:
         if self._mode == "fault":
             return
         self._halt_arm()
         self._fault = message
+        self._hardware_fault = hardware
         self._mode = "fault"
+        self._backoff = None
         self._clear_sources()
 
     def _halt_arm(self) -> None:

@@ -14,7 +14,13 @@ inverse of the *task* Jacobian, then applies, in order:
    further into its margin, and each slows so it can stop at the margin within its acceleration
    limit), and the finger tip speed limit (``robot.max_tip_speed_mps``, less a headroom for
    model error);
-4. joint acceleration limits.
+4. joint acceleration limits;
+5. contact: with ``blocked_axis_cam`` (the finger axis while the sensor senses contact), the
+   twist's finger tip velocity component along it is removed before the inversion (the rest of
+   the twist is kept, so the arm does not wander sideways), a previous command moving into the
+   touch is dropped instead of blended out (the caller halts the servos), and whatever the
+   blending leaves along the axis is removed by the smallest joint velocity change: nothing
+   moves further into the touch, while moving away or sideways stays possible.
 
 Every limit in 3 scales the *whole* joint velocity vector by one factor, so the Cartesian
 direction is kept. The acceleration limit moves the previous command along the straight line to
@@ -49,8 +55,11 @@ MotionStatus = Literal[
     "joint_bound",
     "stale_command",
     "unpowered",
+    "contact",
 ]
-Limit = Literal["none", "singularity", "joint_speed", "joint_margin", "tip_speed", "accel", "halt"]
+Limit = Literal[
+    "none", "singularity", "joint_speed", "joint_margin", "tip_speed", "accel", "contact", "halt"
+]
 Point = Literal["camera", "finger"]
 Axes = Literal["camera", "base"]
 
@@ -104,6 +113,7 @@ class ResolvedRate:
         cam_to_finger = np.linalg.inv(model.mounts["camera"]) @ model.mounts["finger"]
         self.finger_in_camera_m = cam_to_finger[:3, 3].copy()
         self.finger_axis_in_camera = cam_to_finger[:3, 2].copy()
+        self._finger_m = self.finger_in_camera_m
         self._finger_skew = skew(self.finger_in_camera_m)
         self._prev = np.zeros(n)
 
@@ -140,6 +150,7 @@ class ResolvedRate:
         command_age_s: float = 0.0,
         timeout_s: float | None = None,
         powered: bool = True,
+        blocked_axis_cam: np.ndarray | None = None,
     ) -> ServoResult:
         """Joint velocities for ``twist`` at joints ``q`` for the next ``dt_s`` seconds."""
         q = np.asarray(q, dtype=float)
@@ -151,6 +162,17 @@ class ResolvedRate:
 
         pose, jac_cam = self.model.pose_and_jacobian(q, "camera")
         linear, angular = _in_camera_axes(twist, pose)
+        contact = False  # whether the contact took anything away from this command
+        if blocked_axis_cam is not None:
+            axis = np.asarray(blocked_axis_cam, dtype=float)
+            tip = linear if twist.point == "finger" else linear + np.cross(angular, self._finger_m)
+            into = float(axis @ tip)
+            if into > 0.0:
+                linear = linear - into * axis
+                contact = True
+            if float(axis @ (self.tip_jacobian(jac_cam) @ self._prev)) > 0.0:
+                self._prev = np.zeros(self.model.n)
+                contact = True
         task_jac = self._task_jacobian(jac_cam, twist.point)
         task = np.concatenate([linear, angular])[self._rows] * self._weights
         if not np.all(np.isfinite(task)) or not np.all(np.isfinite(q)):
@@ -199,6 +221,14 @@ class ResolvedRate:
         recheck = min(_fit_margin(out, self._margin_speeds(q, dt_s)), self._fit_tip(tip_jac, out))
         if recheck < 1.0:
             out = out * recheck
+        if blocked_axis_cam is not None:
+            toward = np.asarray(blocked_axis_cam, dtype=float) @ tip_jac
+            residual = float(toward @ out)
+            norm_sq = float(toward @ toward)
+            if residual > 0.0 and norm_sq > _TINY:
+                out = out - (residual / norm_sq) * toward
+        if contact:
+            status, limited_by = "contact", "contact"
         self._prev = out
         tip_speed = float(np.linalg.norm(tip_jac @ out))
         return ServoResult(out, status, condition, float(scale), limited_by, tip_speed, pose)
