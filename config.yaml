@@ -100,6 +100,8 @@ control:
   rate_hz: 50.0                 # PBVS loop and servo writer rate, 50..500 (Hz)
   command_timeout_s: 0.1        # a twist older than this halts the arm (s)
   target_timeout_s: 0.3         # a vision target older than this (since its frame was captured) halts a PBVS approach; targets are carried to now through the arm's motion, so this bounds how long the arm moves on its kinematics alone (s)
+  slow_vision_timeout_s: 1.0    # a slow computer's vision delivers targets late: the approach waits for targets up to this old (never less than target_timeout_s; 1.5x the measured delay) and slows instead of halting (s)
+  blind_travel_m: 0.04          # the approach's speed is capped so that the finger moves at most this far during one measured vision delay (capture to next target) (m)
   jog_timeout_s: 0.3            # deadman: a jog command moves the arm at most this long (s)
   jog_linear_speed_mps: 0.05    # full-deflection joystick translation speed (m/s)
   jog_angular_speed_rps: 0.4    # full-deflection joystick rotation speed (rad/s)

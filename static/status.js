@@ -31,6 +31,7 @@ const MOTION_WORDS = {
   joint_bound: "A joint is at its limit: move another way",
   unpowered: "Arm is off (power)",
   contact: "The finger touches something: it will not go further that way — move it back",
+  waiting_for_vision: "Waiting for the camera's view of the button",
 };
 
 const SONAR_WORDS = {
@@ -53,6 +54,13 @@ export function headline(status) {
     else text = `Gave up on the press${last.reason ? `: ${last.reason}` : ""}.`;
   }
   if (status.state === "fault" && status.fault) text = `Problem: ${status.fault}. The arm is halted.`;
+  // An approach that waits for (or is slowed by) the vision is not simply "moving".
+  const verdict = status.motion?.motion;
+  if (status.state === "approaching" && verdict === "waiting_for_vision") {
+    text = "Waiting for the camera's view of the button…";
+  } else if (status.state === "approaching" && verdict === "slow_vision") {
+    text = `Moving slowly to the button: the vision is slow${visionRate(status)}…`;
+  }
   const backoff = status.motion?.mode === "backoff" ? status.motion.backoff : null;
   if (backoff) text = `Problem: ${backoff}. Backing the finger off…`;
   // While jogging, what limits the motion is the news: "Moving the camera" would be false.
@@ -66,9 +74,15 @@ function saysPowerOff(status) {
   return status.powered === false && !TASK_STATES.has(status.state) && status.state !== "fault";
 }
 
+function visionRate(status) {
+  const fps = status.vision?.fps;
+  return typeof fps === "number" ? ` (${fps.toFixed(0)} frames/s)` : "";
+}
+
 /** Why the arm moves slower or not at all, from the motion layer's last cycle; else null. */
 export function motionWords(status) {
   const verdict = status.motion?.motion;
+  if (verdict === "slow_vision") return `Vision is slow${visionRate(status)}: moving slowly`;
   return typeof verdict === "string" ? (MOTION_WORDS[verdict] ?? null) : null;
 }
 
@@ -83,7 +97,9 @@ export function distanceM(status) {
 export function details(status) {
   const out = [];
   const motion = motionWords(status);
-  const inHeadline = status.state === "jogging" || saysPowerOff(status);
+  const paced = ["slow_vision", "waiting_for_vision"].includes(status.motion?.motion);
+  const inHeadline =
+    status.state === "jogging" || saysPowerOff(status) || (status.state === "approaching" && paced);
   if (motion && !inHeadline) out.push(motion);
   const target = distanceM(status);
   if (target !== null) out.push(`Target ${cm(target)} away`);

@@ -444,6 +444,7 @@ class App:
                 "target": {"pixel": None, "camera_m": None, "tracking": False},
                 "map": {"quality": "uninitialized", "keyframes": 0, "points": 0},
                 "scale": {"value": None, "samples": 0, "converged": False},
+                "vision": {"fps": None, "latency_s": None},
             }
         return self.vision.status()
 

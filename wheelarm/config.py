@@ -185,6 +185,12 @@ class ControlConfig(Section):
     target_timeout_s: float = Field(
         0.3, gt=0, le=1.0, description="a vision target older than this halts a PBVS approach"
     )
+    slow_vision_timeout_s: float = Field(
+        1.0, gt=0, le=2.0, description="with slow vision, targets up to this old still drive"
+    )
+    blind_travel_m: float = Field(
+        0.04, gt=0, le=0.1, description="the most the finger moves between two vision targets"
+    )
     jog_timeout_s: float = Field(0.3, gt=0, le=2.0, description="deadman for a jog command")
     jog_linear_speed_mps: float = Field(0.05, gt=0, description="full-stick translation speed")
     jog_angular_speed_rps: float = Field(0.4, gt=0, description="full-stick rotation speed")
@@ -226,6 +232,8 @@ class ControlConfig(Section):
     def _halt_above_slowdown(self) -> ControlConfig:
         if self.singularity_halt <= self.singularity_slowdown:
             raise ValueError("singularity_halt must be above singularity_slowdown")
+        if self.slow_vision_timeout_s < self.target_timeout_s:
+            raise ValueError("slow_vision_timeout_s must not be below target_timeout_s")
         return self
 
 

@@ -39,12 +39,19 @@ TaskState = Literal["selecting", "mapping", "approaching", "pressing", "retracti
 Outcome = Literal["done", "aborted", "stopped"]
 
 POLL_S = 0.02  # the task checks its conditions at the control rate's order of magnitude
-MAPPING_TIMEOUT_S = 20.0
+MAPPING_FRAMES = 600  # frames the vision may look at while mapping (20 s at 30 frames/s)
+MAPPING_MAX_S = 90.0  # ... and the wall time that takes at most (s)
+SLOW_VISION_FPS = 8.0  # below this the computer, not the view, is why mapping failed
+SONAR_SILENT_S = 5.0  # mapping without a single usable sonar reading this long gives up (s)
 APPROACH_TIMEOUT_S = 25.0
 RETRACT_TIMEOUT_S = 15.0
 FROZEN_CAMERA_S = 0.5  # no new frame for this long: the camera is not delivering
 STUCK_WINDOW = 20  # contact readings (0.4 s at 50 Hz) all bit-identical: the sensor is stuck
 EXPLORE_SPEED_MPS = 0.04
+# The exploratory motion moves at most this far between two frames the vision looks at (LK
+# follows the corners frame to frame), and never slower than the floor below.
+EXPLORE_STEP_M = 0.002
+MIN_EXPLORE_SPEED_MPS = 0.005
 SONAR_MAX_AGE_S = 0.5
 SONAR_MIN_READINGS = 3
 # A stroke that found nothing waits this long for sonar readings taken after it stopped; the
@@ -217,14 +224,22 @@ class PressTask:
         self._enter("mapping")
         if self._vision_ready():
             return
-        deadline = self.io.clock.now() + MAPPING_TIMEOUT_S
+        started_s = self.io.clock.now()
+        poses = self.io.vision.camera_pose
+        first_pose = poses.version
         moves = list(EXPLORE_MOVES)
         while not self._vision_ready():
             self._check_common(allow_lost=True)
-            if self.io.clock.now() > deadline:
+            # The limit counts the frames the vision looked at, so a slow computer gets as
+            # many views as a fast one (within a bound of wall time).
+            frames = poses.version - first_pose
+            elapsed_s = self.io.clock.now() - started_s
+            if frames > MAPPING_FRAMES or elapsed_s > MAPPING_MAX_S:
+                raise TaskAbort(self._mapping_failure(frames, elapsed_s))
+            if elapsed_s > SONAR_SILENT_S and self._sonar_silent():
                 raise TaskAbort(
-                    "could not build a 3D view of the panel: move the arm so the button is "
-                    "in the middle of the view, 20–50 cm away, and try again"
+                    "the distance sensor gets no echo from the panel: check that nothing "
+                    "covers it, and that the panel is 20–50 cm away"
                 )
             status = self._control_status()
             if self.io.control.mode != "guarded" or (status and status.move_done):
@@ -232,7 +247,9 @@ class PressTask:
                     moves = list(EXPLORE_MOVES)
                 move = np.asarray(moves.pop(0))
                 self.io.control.guarded_move(
-                    move / np.linalg.norm(move), EXPLORE_SPEED_MPS, float(np.linalg.norm(move))
+                    move / np.linalg.norm(move),
+                    self._explore_speed_mps(),
+                    float(np.linalg.norm(move)),
                 )
                 await self.io.clock.sleep(2 * POLL_S)
             await self.io.clock.sleep(POLL_S)
@@ -446,10 +463,50 @@ class PressTask:
 
     def _vision_ready(self) -> bool:
         status = self.io.vision.status()
-        target = self.io.vision.target_cam.latest()
-        fresh = target is not None and self.io.clock.now() - target.stamp_s < 0.3
         return bool(
-            status["map"]["quality"] == "good" and status["scale"].get("converged") and fresh
+            status["map"]["quality"] == "good"
+            and status["scale"].get("converged")
+            and self._target_fresh()
+        )
+
+    def _sonar_silent(self) -> bool:
+        """No usable sonar reading for ``SONAR_SILENT_S``: the scale cannot converge."""
+        if self.io.ranges is None:
+            return False
+        return self.io.ranges.median_m(self.io.clock.now(), SONAR_SILENT_S, 1) is None
+
+    def _explore_speed_mps(self) -> float:
+        """The exploratory motion's speed: at most ``EXPLORE_STEP_M`` between PTAM's frames."""
+        fps = self.io.vision.pose_rate.fps(self.io.clock.now())
+        if fps is None:
+            return EXPLORE_SPEED_MPS
+        return max(MIN_EXPLORE_SPEED_MPS, min(EXPLORE_SPEED_MPS, EXPLORE_STEP_M * fps))
+
+    def _target_fresh(self) -> bool:
+        target = self.io.vision.target_cam.latest()
+        max_age_s = self.io.vision.target_max_age_s()
+        return target is not None and self.io.clock.now() - target.stamp_s < max_age_s
+
+    def _mapping_failure(self, frames: int, elapsed_s: float) -> str:
+        """Why the mapping gave up, in words that say what to do about it."""
+        fps = frames / elapsed_s if elapsed_s > 0 else 0.0
+        status = self.io.vision.status()
+        if fps < SLOW_VISION_FPS:
+            return (
+                f"could not build a 3D view of the panel: the computer is too slow (the vision "
+                f"ran at {fps:.0f} frames/s); close other programs and try again"
+            )
+        if status["map"]["quality"] == "good" and not status["scale"].get("converged"):
+            return (
+                "could not measure the distance to the panel: the distance sensor gave "
+                f"{status['scale']['samples']} usable readings; check that nothing covers it "
+                "and try again"
+            )
+        if status["map"]["quality"] == "good" and not self._target_fresh():
+            return "lost sight of the button while measuring the wall: keep it in view"
+        return (
+            "could not build a 3D view of the panel: move the arm so the button is "
+            "in the middle of the view, 20–50 cm away, and try again"
         )
 
     def _check_stop_or_cancel(self) -> None:

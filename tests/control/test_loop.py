@@ -139,10 +139,17 @@ class VisionStandIn:
     """Perfect target measurements from the ideal arm's pose, ``delay`` cycles late."""
 
     def __init__(
-        self, rig: Rig, model: ArmModel, button: np.ndarray, normal: np.ndarray, delay: int = 0
+        self,
+        rig: Rig,
+        model: ArmModel,
+        button: np.ndarray,
+        normal: np.ndarray,
+        delay: int = 0,
+        every: int = 1,
     ) -> None:
         self.rig, self.model, self.button, self.normal = rig, model, button, normal
         self.delay = delay
+        self.every = every  # one measurement per this many cycles (a slow vision)
         self.feeding = True
         self.seen: list[tuple[np.ndarray, float]] = []
         self._task = asyncio.create_task(self._run())
@@ -152,7 +159,8 @@ class VisionStandIn:
         while True:
             version, state = await self.rig.loop.joints.next(version)
             self.seen.append((state.positions_rad.copy(), state.stamp_s))
-            if self.feeding and len(self.seen) > self.delay:
+            due = len(self.seen) % self.every == 0
+            if self.feeding and due and len(self.seen) > self.delay:
                 q, stamp = self.seen[-1 - self.delay]
                 self.rig.loop.targets.publish(
                     camera_target(self.model, q, self.button, self.normal, stamp)
@@ -172,7 +180,7 @@ async def test_pbvs_converges_and_a_stale_target_halts(
         await rig.clock.advance(1.0)
         vision.feeding = False  # vision stops: the arm must halt once the target is too old
         await rig.clock.advance(config.control.target_timeout_s + 0.2)
-        stale = [s for s in rig.statuses if s.motion == "stale_command"]
+        stale = [s for s in rig.statuses if s.motion == "waiting_for_vision"]
         assert stale, "a stale target must halt the approach"
         period = 1.0 / config.control.rate_hz
         assert stale[0].stamp_s <= 1.0 + config.control.target_timeout_s + period + 1e-9
@@ -213,7 +221,7 @@ async def test_a_frozen_camera_halts_pbvs_sooner_than_an_old_target_would(
         t_freeze = rig.clock.now()
         await rig.clock.advance(config.control.target_timeout_s)
         vision.close()
-        stale = [st for st in rig.statuses if st.motion == "stale_command"]
+        stale = [st for st in rig.statuses if st.motion == "waiting_for_vision"]
         assert stale, "a frozen camera must halt the approach"
         period = 1.0 / config.control.rate_hz
         assert stale[0].stamp_s <= t_freeze + config.control.command_timeout_s + period + 1e-9
@@ -235,7 +243,8 @@ async def test_pbvs_with_late_targets_is_retimed_and_converges(
         finger = model.forward(rig.arm.q, "finger")[:3, 3]
         assert np.linalg.norm(finger - goal.goal_base_m) < 1e-3
         assert rig.statuses[-1].converged
-        assert not [s for s in rig.statuses if s.motion == "stale_command" and s.stamp_s > 0.4]
+        waits = [s for s in rig.statuses if s.motion == "waiting_for_vision" and s.stamp_s > 0.4]
+        assert not waits
         # The old measurements were re-expressed in the camera frame of the cycle using them:
         # the error the law saw is the true one at that cycle, not the one measured.
         joints_at = {round(stamp, 6): q for q, stamp in vision.seen}
@@ -248,6 +257,28 @@ async def test_pbvs_with_late_targets_is_retimed_and_converges(
             assert status.distance_m == pytest.approx(true, abs=1e-6)
             checked += 1
         assert checked > 50
+
+
+async def test_slow_vision_slows_the_approach_instead_of_halting_it(
+    config: Config, model: ArmModel, workspace: Any
+) -> None:
+    """A Pi-class vision: 2 targets a second, each 0.4 s old when it arrives. The approach goes
+    on, never faster than blind_travel_m per measured delay, and still converges."""
+    goal = workspace.press_goal(np.random.default_rng(7))
+    async with running(config, model) as rig:
+        vision = VisionStandIn(rig, model, goal.button_base_m, goal.normal_base, delay=20, every=25)
+        rig.loop.approach()
+        await rig.clock.advance(30.0)
+        vision.close()
+        moving = [s for s in rig.statuses if s.stamp_s > 2.0 and s.mode == "pbvs"]
+        assert not [s for s in moving if s.motion == "waiting_for_vision"], "it halted"
+        assert any(s.motion == "slow_vision" for s in moving)
+        delays = [s.vision_delay_s for s in moving if s.vision_delay_s is not None]
+        assert min(delays) == pytest.approx(0.4 + 0.5, abs=0.05)
+        cap = config.control.blind_travel_m / min(delays)
+        assert max(s.tip_speed_mps for s in moving) <= cap * 1.05
+        finger = model.forward(rig.arm.q, "finger")[:3, 3]
+        assert np.linalg.norm(finger - goal.goal_base_m) < 1e-3
 
 
 async def test_guarded_move_runs_a_straight_line_and_the_guard_stops_it(

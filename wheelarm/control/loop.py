@@ -54,7 +54,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -77,6 +77,7 @@ Mode = Literal["hold", "jog", "pbvs", "guarded", "backoff", "stopped", "fault"]
 _JITTER_WINDOW = 500  # periods kept for the jitter percentile (10 s at 50 Hz)
 _HISTORY_S = 1.0  # joint history kept to re-express delayed targets (s)
 _MAX_AIM_SHIFT_M = 0.005  # a press line is never re-aimed further sideways than this (m)
+_DELAY_SAMPLES = 10  # vision delays (capture to the next target) the approach's pace follows
 
 
 class MotionRefusedError(WheelarmError):
@@ -100,6 +101,7 @@ class ControlStatus:
     jitter_p99_s: float  # 99th percentile of |period − nominal| over the window
     overruns: int  # writer ticks skipped because a cycle came late
     compute_s: float  # wall time of the last control computation
+    vision_delay_s: float | None = None  # PBVS: capture to the next target, recent worst
     converged: bool = False
     backoff: str | None = None  # why the finger is backing off (mode ``backoff``)
     distance_m: float | None = None  # PBVS: finger to its standoff point
@@ -266,6 +268,9 @@ class ControlLoop:
         self._commands: Topic[_Command] = Topic("joint_command")
         self._history = _JointHistory(_HISTORY_S)
         self._periods: deque[float] = deque(maxlen=_JITTER_WINDOW)
+        self._target_version = -1
+        self._target_arrived_s: float | None = None
+        self._delays: deque[float] = deque(maxlen=_DELAY_SAMPLES)
         self._overruns = 0
         self._last_period_s = math.nan
 
@@ -339,6 +344,8 @@ class ControlLoop:
         self._require_no_fault()
         self._clear_sources()
         self._pbvs = PbvsController.from_config(self.config, self.model, standoff_m)
+        self._delays.clear()
+        self._target_arrived_s = None
         self._mode = "pbvs"
 
     def guarded_move(
@@ -583,11 +590,12 @@ class ControlLoop:
     ) -> ServoResult:
         assert self._pbvs is not None
         target = self.targets.latest()
+        self._note_target(now)
         age = math.inf if target is None else now - target.stamp_s
-        timeout_s = self.config.control.target_timeout_s
+        timeout_s = self.target_timeout_s()
         if target is None or not age <= timeout_s or not self._camera_live(now) or not powered:
             self._pbvs_running = False
-            return self.limiter.halt("unpowered" if not powered else "stale_command", q)
+            return self.limiter.halt("unpowered" if not powered else "waiting_for_vision", q)
         position, normal = self._retime(target, q)
         if not self._pbvs_running:
             self._pbvs.start(now, self._finger_twist(q))
@@ -604,9 +612,10 @@ class ControlLoop:
         report.converged = step.converged
         report.distance_m = step.distance_m
         report.axis_error_rad = step.axis_error_rad
+        twist, slowed = self._paced_for_vision(step.twist)
         result = self.limiter.solve(
             q,
-            step.twist,
+            twist,
             self.period_s,
             command_age_s=age,
             timeout_s=timeout_s,
@@ -614,7 +623,46 @@ class ControlLoop:
         )
         if result.limited_by == "halt":
             self._pbvs_running = False
+        elif slowed and result.status == "ok":
+            result = replace(result, status="slow_vision")
         return result
+
+    def _note_target(self, now: float) -> None:
+        """Measure the vision's delay: a target's age on arrival plus the wait for the next."""
+        version = self.targets.version
+        target = self.targets.latest()
+        if version == self._target_version or target is None:
+            return
+        self._target_version = version
+        if self._target_arrived_s is not None:
+            gap_s = now - self._target_arrived_s
+            if gap_s <= self.config.control.slow_vision_timeout_s:
+                self._delays.append(now - target.stamp_s + gap_s)
+        self._target_arrived_s = now
+
+    def vision_delay_s(self) -> float | None:
+        """The recent worst delay from a frame's capture to the target after it; None unknown."""
+        return max(self._delays) if len(self._delays) >= 3 else None
+
+    def target_timeout_s(self) -> float:
+        """How old a target may be and still drive PBVS: longer while the vision is slow."""
+        control = self.config.control
+        delay = self.vision_delay_s()
+        if delay is None:
+            return control.target_timeout_s
+        return min(max(control.target_timeout_s, 1.5 * delay), control.slow_vision_timeout_s)
+
+    def _paced_for_vision(self, twist: Twist) -> tuple[Twist, bool]:
+        """Slow the twist so the finger moves at most ``control.blind_travel_m`` per delay."""
+        delay = self.vision_delay_s()
+        speed = float(np.linalg.norm(twist.linear_mps))
+        if delay is None or speed <= 0.0:
+            return twist, False
+        cap = self.config.control.blind_travel_m / delay
+        if speed <= cap or cap >= self.limiter.tip_speed_limit_mps:
+            return twist, False
+        k = cap / speed
+        return Twist(twist.linear_mps * k, twist.angular_rps * k, twist.axes, twist.point), True
 
     def _camera_live(self, now: float) -> bool:
         """Whether a new camera frame arrived within the twist timeout (True when the loop is
@@ -746,6 +794,8 @@ class ControlLoop:
             overruns=self._overruns,
             compute_s=compute_s,
             fault=self._fault,
+            backoff=self.backoff_reason,
+            vision_delay_s=self.vision_delay_s() if self._mode == "pbvs" else None,
             converged=report.converged,
             distance_m=report.distance_m,
             axis_error_rad=report.axis_error_rad,

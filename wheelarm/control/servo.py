@@ -56,6 +56,8 @@ MotionStatus = Literal[
     "stale_command",
     "unpowered",
     "contact",
+    "slow_vision",
+    "waiting_for_vision",
 ]
 Limit = Literal[
     "none", "singularity", "joint_speed", "joint_margin", "tip_speed", "accel", "contact", "halt"

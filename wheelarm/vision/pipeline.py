@@ -24,6 +24,7 @@ from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
 from wheelarm.vision.ptam.ptam import Ptam
+from wheelarm.vision.rate import RateMeter
 from wheelarm.vision.scale import ScaleEstimator, ScaleStatus, Verdict
 from wheelarm.vision.sift_tracker import SiftTracker, TrackQuality, TrackResult, to_gray
 from wheelarm.vision.snap import snap_to_button
@@ -71,6 +72,12 @@ _MAX_POSE_AGE_S = 0.05
 # While the target is lost, full-frame re-detections start at most this often (s): each costs
 # several frames' worth of the one core the per-frame stages run on.
 _REDETECT_INTERVAL_S = 0.2
+# While no target is selected and the arm stands still, PTAM looks at a frame this often (s): a
+# still view has nothing new to map, and an idle app must leave the CPU alone.
+_IDLE_POSE_INTERVAL_S = 1.0
+# A target younger than this is current at any pace (the control loop's default timeout) (s).
+_FRESH_TARGET_S = 0.3
+_STILL_RAD = 1e-3  # joints that moved less than this since the last PTAM frame stood still
 # Map qualities the scale and target estimates may use.
 _USABLE = ("good", "dodgy")
 # A SIFT fix farther than this from where the map puts the target is a false lock onto a
@@ -128,6 +135,17 @@ class _Stats:
     frames_lost: int = 0
     frames_half_resolution: int = 0  # tracked by the half-resolution pass alone
     false_locks: int = 0
+
+
+@dataclass(frozen=True)
+class VisionPace:
+    """``vision`` in the status: results per second and their p95 latency (s), None unknown."""
+
+    fps: float | None
+    latency_s: float | None
+
+    def as_dict(self) -> dict[str, float | None]:
+        return {"fps": self.fps, "latency_s": self.latency_s}
 
 
 class JointHistory:
@@ -222,6 +240,11 @@ class VisionPipeline:
         # says the target is, against which each new SIFT fix is checked.
         self._target_map: np.ndarray | None = None
         self.stats = _Stats()
+        self.track_rate = RateMeter()  # SIFT results
+        self.pose_rate = RateMeter()  # PTAM poses
+        self.target_rate = RateMeter()  # metric target estimates
+        self._ptam_q: np.ndarray | None = None
+        self._ptam_s = -math.inf
 
     # -- stages ------------------------------------------------------------------------------
 
@@ -284,6 +307,7 @@ class VisionPipeline:
             if self._selection is not selection:
                 continue  # re-selected or cleared meanwhile
             published = TargetPixel(frame.seq, frame.stamp_s, result)
+            self.track_rate.add(self.clock.now(), self.clock.now() - frame.stamp_s)
             self._last_track = published
             self.target_px.publish(published)
             if result.tracked:
@@ -330,11 +354,21 @@ class VisionPipeline:
         base = project_points((ray * depth)[None], self.config.camera_model)[0]
         return float(pix[0] - base[0]), float(pix[1] - base[1])
 
+    def _idle_skip(self, q: np.ndarray | None) -> bool:
+        """No target and a still arm: PTAM only checks in now and then."""
+        if self._selection is not None or q is None or self._ptam_q is None:
+            return False
+        still = float(np.max(np.abs(q - self._ptam_q))) < _STILL_RAD
+        return still and self.clock.now() - self._ptam_s < _IDLE_POSE_INTERVAL_S
+
     async def _ptam_stage(self) -> None:
         version = self.frames.version
         while True:
             version, frame = await self.frames.next(version)
             q = self._joint_history.at(frame.stamp_s)
+            if self._idle_skip(q):
+                continue
+            self._ptam_q, self._ptam_s = q, self.clock.now()
             prior = None if q is None else self.arm.forward(q, "camera")
             pose = await self.clock.run_blocking(self.ptam_step, frame, prior)
             await self.clock.run_blocking(self.footprint_step, frame, pose)
@@ -342,6 +376,7 @@ class VisionPipeline:
             while len(self._poses) > _POSE_HISTORY:
                 self._poses.popitem(last=False)
             self.camera_pose.publish(pose)
+            self.pose_rate.add(self.clock.now(), self.clock.now() - frame.stamp_s)
             self._pose_event.set()
             self._pose_event = asyncio.Event()
 
@@ -532,6 +567,7 @@ class VisionPipeline:
             estimate = await self.clock.run_blocking(self.target_step, target, pose, scale, sigma)
             if estimate is not None:
                 self.target_cam.publish(estimate)
+                self.target_rate.add(self.clock.now(), self.clock.now() - target.stamp_s)
 
     def target_step(
         self, target: TargetPixel, pose: CameraPose, scale: float | None, sigma: float | None
@@ -651,6 +687,8 @@ class VisionPipeline:
         """Stop tracking (the task ended)."""
         self._selection = None
         self._last_track = None
+        self.track_rate.reset()
+        self.target_rate.reset()
         self.tracker.clear()
         self.keypoints.reset()
         self.target_corners.reset()
@@ -691,7 +729,22 @@ class VisionPipeline:
                 "samples": scale.samples,
                 "converged": scale.converged,
             },
+            "vision": self.pace().as_dict(),
         }
+
+    def pace(self) -> VisionPace:
+        """How fast the vision works now: the target's when one is tracked, else PTAM's."""
+        now = self.clock.now()
+        if self._selection is not None:
+            return VisionPace(self.track_rate.fps(now), self.target_rate.latency_s(now))
+        return VisionPace(self.pose_rate.fps(now), self.pose_rate.latency_s(now))
+
+    def target_max_age_s(self) -> float:
+        """How old the newest target may be and still count as current at this pace."""
+        pace = self.pace()
+        if pace.fps is None or pace.latency_s is None:
+            return _FRESH_TARGET_S
+        return max(_FRESH_TARGET_S, 1.5 * (pace.latency_s + 1.0 / pace.fps))
 
     def draw_overlay(self, image: np.ndarray, frame: Frame) -> None:
         """Stream overlay: projected map points, ROI, matched features and the target."""
