@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -117,6 +118,9 @@ class SimWorld:
         self._last_frame: tuple[int, np.ndarray] | None = None
         self._stuck: FsrReading | None = None
         self._host_stall_s: float | None = None
+        # CPU time the world itself used (physics and rendering), so that what the app costs
+        # can be told apart from what its stand-in for the hardware costs.
+        self._cpu_s = 0.0
         self._contact_flag = False
         self._touch: Touch = self.contact.touch(self._finger_position())
         self._record_frames()
@@ -159,26 +163,38 @@ class SimWorld:
     def _grid(self, t_s: float) -> int:
         return max(0, math.floor((t_s - self.t0_s) / self.dt_s + 1e-9))
 
+    @property
+    def cpu_s(self) -> float:
+        """Thread CPU time spent in the world's physics and rendering since it was built (s)."""
+        return self._cpu_s
+
     def advance(self) -> None:
         """Integrate the physics up to the clock's current time."""
         with self._lock:
-            target = self._grid(self.now())
-            while self._n < target:
-                if self.servo.at_rest:
-                    # Nothing moves: jump, only the frames in between need their (same) pose.
-                    self._n = target
-                    self._record_frames()
-                    break
-                self.servo.step(self.dt_s)
-                self._n += 1
-                flange: np.ndarray | None = None
-                if self._n >= self._next_contact_n:
+            started = time.thread_time()
+            try:
+                self._advance()
+            finally:
+                self._cpu_s += time.thread_time() - started
+
+    def _advance(self) -> None:
+        target = self._grid(self.now())
+        while self._n < target:
+            if self.servo.at_rest:
+                # Nothing moves: jump, only the frames in between need their (same) pose.
+                self._n = target
+                self._record_frames()
+                break
+            self.servo.step(self.dt_s)
+            self._n += 1
+            flange: np.ndarray | None = None
+            if self._n >= self._next_contact_n:
+                flange = self.true_model.link_frames(self.servo.link)[-1]
+                self._contact_step(flange)
+            if self._n >= self._next_frame_n:
+                if flange is None:
                     flange = self.true_model.link_frames(self.servo.link)[-1]
-                    self._contact_step(flange)
-                if self._n >= self._next_frame_n:
-                    if flange is None:
-                        flange = self.true_model.link_frames(self.servo.link)[-1]
-                    self._record_frames(flange @ self.true_model.mounts["camera"])
+                self._record_frames(flange @ self.true_model.mounts["camera"])
 
     def _t(self, n: int) -> float:
         return self.t0_s + n * self.dt_s
@@ -347,12 +363,14 @@ class SimWorld:
             previous = self._frame_poses.get(k - 1)
         if pose is None:
             raise ValueError(f"frame {k} is not available (too old or in the future)")
+        started = time.thread_time()
         image = self.renderer.render(pose, self._rng(_FRAME_NOISE, k))
         if self.sim.motion_blur and previous is not None:
             fraction = self.sim.exposure_s * self.sim.camera_fps
             image = motion_blur(image, self.renderer, previous, pose, fraction)
         frame = Frame(k, self._frame_time(k), image)
         with self._lock:
+            self._cpu_s += time.thread_time() - started
             self._frames[k] = frame
             while len(self._frames) > 4:
                 self._frames.popitem(last=False)
@@ -503,6 +521,7 @@ class SimWorld:
                 "presses": [p.as_dict() for p in log.presses],
                 "max_force_n": log.max_force_n,
                 "max_depth_m": log.max_depth_m,
+                "cpu_s": self._cpu_s,
                 "force_n": self._touch.force_n,
                 "collisions": [dict(c) for c in log.collisions],
                 "wall": {
