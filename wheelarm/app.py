@@ -7,7 +7,6 @@ import logging
 import math
 import os
 import secrets
-from concurrent.futures import ThreadPoolExecutor
 from contextlib import AsyncExitStack
 from dataclasses import dataclass
 from typing import Any, Literal, cast
@@ -31,6 +30,7 @@ from wheelarm.drivers import (
 )
 from wheelarm.errors import HardwareFaultError, TargetRejectedError
 from wheelarm.kinematics import ArmModel
+from wheelarm.priority import worker_pool
 from wheelarm.range_window import RangeWindow
 from wheelarm.supervisor import Supervisor
 from wheelarm.task import PressTask, TaskInputs, TaskResult, TaskState, rough_reach_reason
@@ -115,7 +115,7 @@ class App:
         self.task: PressTask | None = None
         self._task_future: asyncio.Task[None] | None = None
         # The mapper's bundle adjustment gets its own thread so it never delays tracking.
-        self._mapper_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mapper")
+        self._mapper_pool = worker_pool(1, "mapper")
         self.camera: CameraDriver
         self.range_sensor: RangeDriver
         self.contact: ContactDriver

@@ -172,9 +172,13 @@ async def _serve(config: Config, host: str, port: int) -> int:
     from aiohttp import web
 
     from wheelarm.app import App
+    from wheelarm.priority import raise_control_path, worker_pool
     from wheelarm.web.server import create_web_app
     from wheelarm.web.terminal_qr import render_qr
 
+    # Before any worker thread exists: they inherit this thread's priority and lower their own.
+    logging.getLogger(__name__).info("%s", raise_control_path())
+    asyncio.get_running_loop().set_default_executor(worker_pool(name="worker"))
     # Handlers first: a signal while the drivers start or the QR code renders must still halt
     # the arm and stop the drivers (the default action would kill the process on the spot).
     stop = asyncio.Event()

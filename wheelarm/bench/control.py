@@ -17,6 +17,7 @@ from wheelarm.control.servo import ResolvedRate
 from wheelarm.drivers import ArmCapabilities, ArmDriver, DriverContext, JointState, NoOptions
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
+from wheelarm.priority import raise_control_path
 
 HOME_RAD = (0.0, 1.755, -2.41, 0.655, 0.0)
 
@@ -150,9 +151,11 @@ def run_control_bench(config: Config, duration_s: float = 3.0, repeat: int = 200
     """Control-loop rate and period jitter p99 on wall time, and per-cycle compute costs.
 
     The loop runs for ``duration_s`` on a real clock against an ideal integrating arm, with
-    PBVS active on a perfectly fed target: what a real run costs minus the driver's I/O.
+    PBVS active on a perfectly fed target: what a real run costs minus the driver's I/O. The
+    loop's thread gets the priority ``wheelarm run`` gives it (``priority``).
     """
     result: dict[str, Any] = {"nominal_rate_hz": config.control.rate_hz}
+    result["priority"] = raise_control_path()
     result.update(_kinematics_costs(config, repeat))
     result.update(asyncio.run(_run_loop(config, duration_s)))
     return result

@@ -75,6 +75,7 @@ log = logging.getLogger(__name__)
 Mode = Literal["hold", "jog", "pbvs", "guarded", "backoff", "stopped", "fault"]
 
 _JITTER_WINDOW = 500  # periods kept for the jitter percentile (10 s at 50 Hz)
+_TIMING_EVERY = 10  # the rate and jitter figures are recomputed every this many periods
 _HISTORY_S = 1.0  # joint history kept to re-express delayed targets (s)
 _MAX_AIM_SHIFT_M = 0.005  # a press line is never re-aimed further sideways than this (m)
 _DELAY_SAMPLES = 10  # vision delays (capture to the next target) the approach's pace follows
@@ -268,6 +269,8 @@ class ControlLoop:
         self._commands: Topic[_Command] = Topic("joint_command")
         self._history = _JointHistory(_HISTORY_S)
         self._periods: deque[float] = deque(maxlen=_JITTER_WINDOW)
+        self._period_count = 0
+        self._timing_cache: tuple[int, float, float] | None = None
         self._target_version = -1
         self._target_arrived_s: float | None = None
         self._delays: deque[float] = deque(maxlen=_DELAY_SAMPLES)
@@ -424,6 +427,7 @@ class ControlLoop:
             if last_wake is not None:
                 self._last_period_s = woke - last_wake
                 self._periods.append(self._last_period_s)
+                self._period_count += 1
             last_wake = woke
             try:
                 state = await self.arm.read_state()
@@ -773,12 +777,7 @@ class ControlLoop:
     def _make_status(
         self, result: ServoResult, report: _SourceReport, compute_s: float
     ) -> ControlStatus:
-        periods = self.periods_s()
-        if len(periods):
-            rate = 1.0 / float(np.mean(periods))
-            jitter = float(np.percentile(np.abs(periods - self.period_s), 99))
-        else:
-            rate, jitter = math.nan, math.nan
+        rate, jitter = self._timing()
         return ControlStatus(
             stamp_s=self.clock.now(),
             mode=self._mode,
@@ -804,6 +803,21 @@ class ControlLoop:
             guard_triggered=report.guard_triggered,
             touched_at_m=report.touched_at_m,
         )
+
+    def _timing(self) -> tuple[float, float]:
+        """(mean rate, p99 jitter) of the window, recomputed every ``_TIMING_EVERY`` periods:
+        a percentile of 500 values every cycle would be most of an idle app's control cost."""
+        count = self._period_count
+        cache = self._timing_cache
+        if cache is None or count < _TIMING_EVERY or count - cache[0] >= _TIMING_EVERY:
+            periods = self.periods_s()
+            if len(periods):
+                rate = 1.0 / float(np.mean(periods))
+                jitter = float(np.percentile(np.abs(periods - self.period_s), 99))
+            else:
+                rate, jitter = math.nan, math.nan
+            cache = self._timing_cache = (count, rate, jitter)
+        return cache[1], cache[2]
 
     def _next_tick(self, t0: float, tick: int) -> int:
         tick += 1

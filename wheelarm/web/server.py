@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
+import time
 from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
@@ -26,6 +28,31 @@ SOURCE_STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 APP_KEY = web.AppKey("wheelarm_app", App)
 ENCODER_KEY = web.AppKey("encoder", FrameEncoder)
 WS_KEY = web.AppKey("ws", WebSocketHandler)
+STATUS_MAX_AGE_S = 0.05  # /api/status bodies are rebuilt at most this often
+
+
+class StatusCache:
+    """The /api/status body as JSON, built at most every ``STATUS_MAX_AGE_S``: fifty phones
+    polling cost one status build per 50 ms, not fifty, on the loop the control path runs on."""
+
+    def __init__(self, app: App, ws: WebSocketHandler) -> None:
+        self.app = app
+        self.ws = ws
+        self._built_s = -math.inf
+        self._body = b""
+
+    def json(self) -> bytes:
+        now = time.monotonic()
+        # On the lockstep clock every request sees the state as it is (tests step it).
+        if self.app.clock.lockstep or now - self._built_s >= STATUS_MAX_AGE_S:
+            body = self.app.status()
+            body["controller_id"] = self.ws.registry.controller_id
+            self._body = json.dumps(body).encode()
+            self._built_s = now
+        return self._body
+
+
+STATUS_KEY = web.AppKey("status", StatusCache)
 
 
 def static_dir() -> Path:
@@ -75,9 +102,7 @@ def build_routes(web_app: web.Application) -> None:
 
     @routes.get("/api/status")
     async def status(request: web.Request) -> web.Response:
-        body = request.app[APP_KEY].status()
-        body["controller_id"] = request.app[WS_KEY].registry.controller_id
-        return web.json_response(body)
+        return web.Response(body=request.app[STATUS_KEY].json(), content_type="application/json")
 
     @routes.post("/api/target")
     async def target(request: web.Request) -> web.Response:
@@ -172,6 +197,7 @@ def create_web_app(app: App, start_app: bool = True) -> web.Application:
     encoder = FrameEncoder(app.topics.frames, app.clock, app.config.web.jpeg_quality, app.overlays)
     web_app[ENCODER_KEY] = encoder
     web_app[WS_KEY] = WebSocketHandler(app, encoder)
+    web_app[STATUS_KEY] = StatusCache(app, web_app[WS_KEY])
     build_routes(web_app)
 
     async def lifecycle(_: web.Application) -> AsyncIterator[None]:
