@@ -497,10 +497,15 @@ class PressTask:
                 f"ran at {fps:.0f} frames/s); close other programs and try again"
             )
         if status["map"]["quality"] == "good" and not status["scale"].get("converged"):
+            if self._sonar_silent():
+                return (
+                    "could not measure the distance to the panel: the distance sensor gets "
+                    "no echo; check that nothing covers it and try again"
+                )
             return (
-                "could not measure the distance to the panel: the distance sensor gave "
-                f"{status['scale']['samples']} usable readings; check that nothing covers it "
-                "and try again"
+                "could not measure the distance to the panel: the vision could pair only "
+                f"{status['scale']['samples']} sonar readings with its views (it ran at "
+                f"{fps:.0f} frames/s); keep the panel in view and try again"
             )
         if status["map"]["quality"] == "good" and not self._target_fresh():
             return "lost sight of the button while measuring the wall: keep it in view"

@@ -16,7 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from wheelarm.clock import Clock
+from wheelarm.clock import Clock, wait_for
 from wheelarm.config import Config
 from wheelarm.drivers import Frame, JointState, RangeReading
 from wheelarm.errors import TargetRejectedError
@@ -69,6 +69,8 @@ _TARGET_CORNER_WINDOW = 1.5
 _CORNER_INTERVAL_S = 0.09
 # A sonar reading is paired with the camera pose of a frame at most this far away in time (s).
 _MAX_POSE_AGE_S = 0.05
+_POSE_WAIT_S = 1.0  # a sonar reading waits at most this long for PTAM to reach its time (s)
+_PENDING_READINGS = 32  # sonar readings kept while they wait (2 s at 16 Hz)
 # While the target is lost, full-frame re-detections start at most this often (s): each costs
 # several frames' worth of the one core the per-frame stages run on.
 _REDETECT_INTERVAL_S = 0.2
@@ -422,9 +424,30 @@ class VisionPipeline:
         )
 
     async def _scale_stage(self) -> None:
-        version = self.ranges.version
+        # Readings queue up (boundedly) while one waits for PTAM to reach its time.
+        pending: deque[RangeReading] = deque(maxlen=_PENDING_READINGS)
+        arrived = asyncio.Event()
+
+        async def collect() -> None:
+            version = self.ranges.version
+            while True:
+                version, reading = await self.ranges.next(version)
+                pending.append(reading)
+                arrived.set()
+
+        collector = asyncio.create_task(collect(), name="vision:sonar readings")
+        try:
+            await self._scale_samples(pending, arrived)
+        finally:
+            collector.cancel()
+            await asyncio.gather(collector, return_exceptions=True)
+
+    async def _scale_samples(self, pending: deque[RangeReading], arrived: asyncio.Event) -> None:
         while True:
-            version, reading = await self.ranges.next(version)
+            while not pending:
+                arrived.clear()
+                await arrived.wait()
+            reading = pending.popleft()
             verdict = await self._scale_sample(reading)
             self.stats.scale_verdicts[verdict] = self.stats.scale_verdicts.get(verdict, 0) + 1
             if verdict == "accepted":
@@ -433,7 +456,9 @@ class VisionPipeline:
     async def _scale_sample(self, reading: RangeReading) -> Verdict | str:
         if reading.status != "ok":
             return "status"
-        pose = self._pose_near(reading.stamp_s)
+        max_age_s = self._pose_pairing_s()
+        await self._poses_past(reading.stamp_s + max_age_s)
+        pose = self._pose_near(reading.stamp_s, max_age_s)
         if pose is None:
             return "no pose"
         geometry = await self.clock.run_blocking(self.echo_step, pose, reading.stamp_s)
@@ -442,16 +467,36 @@ class VisionPipeline:
         normal, distance = geometry
         return self.scale_estimator.add(reading, normal, distance)
 
-    def _pose_near(self, stamp_s: float) -> CameraPose | None:
+    def _pose_pairing_s(self) -> float:
+        """How far from a sonar reading its pose may be: half a PTAM frame interval at least
+        (the echo geometry carries the pose to the reading's time through the arm's motion)."""
+        fps = self.pose_rate.fps(self.clock.now())
+        return _MAX_POSE_AGE_S if fps is None else max(_MAX_POSE_AGE_S, 0.5 / fps)
+
+    async def _poses_past(self, stamp_s: float) -> None:
+        """Wait (a bounded while) until PTAM has a pose from ``stamp_s`` on: a slow PTAM runs
+        behind the sonar, and a reading must not be judged before its pose exists."""
+        deadline = self.clock.now() + _POSE_WAIT_S
+        while self.clock.now() < deadline:
+            newest = next(reversed(self._poses.values()), None)
+            if newest is not None and newest.stamp_s >= stamp_s:
+                return
+            event = self._pose_event
+            try:
+                await wait_for(self.clock, event.wait(), deadline - self.clock.now())
+            except TimeoutError:
+                return
+
+    def _pose_near(self, stamp_s: float, max_age_s: float = _MAX_POSE_AGE_S) -> CameraPose | None:
         best: CameraPose | None = None
         for pose in reversed(self._poses.values()):
             if pose.pose_cw is None or pose.quality not in _USABLE:
                 continue
             if best is None or abs(pose.stamp_s - stamp_s) < abs(best.stamp_s - stamp_s):
                 best = pose
-            if pose.stamp_s < stamp_s - _MAX_POSE_AGE_S:
+            if pose.stamp_s < stamp_s - max_age_s:
                 break
-        if best is None or abs(best.stamp_s - stamp_s) > _MAX_POSE_AGE_S:
+        if best is None or abs(best.stamp_s - stamp_s) > max_age_s:
             return None
         return best
 
