@@ -43,7 +43,8 @@ MAPPING_FRAMES = 600  # frames the vision may look at while mapping (20 s at 30 
 MAPPING_MAX_S = 90.0  # ... and the wall time that takes at most (s)
 SLOW_VISION_FPS = 8.0  # below this the computer, not the view, is why mapping failed
 SONAR_SILENT_S = 5.0  # mapping without a single usable sonar reading this long gives up (s)
-APPROACH_TIMEOUT_S = 25.0
+APPROACH_TIMEOUT_S = 25.0  # of time the approach was not held back by a slow vision (s)
+PACED_MAX_S = 90.0  # ... and of wall time at most (s)
 RETRACT_TIMEOUT_S = 15.0
 FROZEN_CAMERA_S = 0.5  # no new frame for this long: the camera is not delivering
 STUCK_WINDOW = 20  # contact readings (0.4 s at 50 Hz) all bit-identical: the sensor is stuck
@@ -259,12 +260,17 @@ class PressTask:
     async def _approaching(self) -> None:
         self._enter("approaching")
         self.io.control.approach(self.cfg.standoff_m)
-        deadline = self.io.clock.now() + APPROACH_TIMEOUT_S
+        started_s = self.io.clock.now()
+        deadline = started_s + APPROACH_TIMEOUT_S
         settle = SettleTimer()
         while True:
+            before_s = self.io.clock.now()
             await self.io.clock.sleep(POLL_S)
             self._check_common(allow_lost=False)
             status = self._control_status()
+            if status is not None and status.motion in ("slow_vision", "waiting_for_vision"):
+                # Time the vision held the arm back does not count against the approach.
+                deadline = min(deadline + self.io.clock.now() - before_s, started_s + PACED_MAX_S)
             if status is not None and status.mode == "pbvs":
                 settled = settle.update(
                     self.io.clock.now(), status.distance_m, status.axis_error_rad
