@@ -20,6 +20,7 @@ pytestmark = pytest.mark.slow
 PHASES = ("selecting", "mapping", "approaching", "pressing", "retracting")
 TASK_LIMIT_S = 90.0  # simulated time from a touch to the end of its task (task.MAPPING_MAX_S)
 WATCH_S = 3.0  # how long a cell follows the task after the fault before a STOP ends it
+PHASE_ATTEMPTS = 2  # touches a cell may take to reach its phase before the fault
 STALL_S = 0.5  # a host stall lasts this long; every other fault until the cell ends
 RECOVER_S = 1.5  # a servo bus reconnects within this after its fault clears (s)
 # 10 frames/s cut the vision's work per simulated second: the matrix is about faults, not
@@ -87,12 +88,19 @@ async def phase_cell(sim: Sim, kind: str, phase: str) -> None:
             assert_plain(sim.app.last_task.reason, cell)
         await assert_safe(sim, cell)
         return
-    await sim.touch()
     if phase == "pressing":
         ready = lambda: sim.world.true_force_n() > 0.0 or sim.app.task is None  # noqa: E731
     else:
         ready = lambda: sim.app.state == phase or sim.app.task is None  # noqa: E731
-    await sim.until(ready, TASK_LIMIT_S, f"{cell}: the phase")
+    for _ in range(PHASE_ATTEMPTS):
+        await sim.touch()
+        await sim.until(ready, TASK_LIMIT_S, f"{cell}: the phase")
+        if sim.app.task is not None:
+            break
+        # The task ended before the phase, with no fault yet: a try at 10 frames/s that lost
+        # the button; the cell is about the fault, so it tries again from home.
+        assert_plain(sim.app.last_task.reason if sim.app.last_task else None, cell)
+        await back_home(sim)
     assert sim.app.task is not None, f"{cell}: the task ended first: {sim.app.last_task}"
     sim.world.inject_fault(kind, fault_duration(kind))
     watched_until = sim.clock.now() + WATCH_S

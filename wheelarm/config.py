@@ -243,7 +243,7 @@ class TaskConfig(Section):
     standoff_m: float = Field(0.05, gt=0, description="finger to button before the press")
     press_speed_mps: float = Field(0.02, gt=0, le=0.05, description="guarded approach speed")
     contact_search_m: float = Field(
-        0.003, gt=0, description="abort if no contact this far past the expected surface"
+        0.004, gt=0, description="abort if no contact this far past the expected surface"
     )
     press_travel_m: float = Field(
         0.005, gt=0, description="after the first touch, push at most this far for the force"

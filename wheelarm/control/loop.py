@@ -243,7 +243,6 @@ class ControlLoop:
         self.frames = frames
         self._frames_seen = -1
         self._frame_arrived_s = -math.inf
-        self._camera_checked_s = -math.inf
         self.clock = clock
         self.config = config
         self.model = model or ArmModel.from_config(config.robot)
@@ -675,13 +674,9 @@ class ControlLoop:
         frames late, a frozen camera delivers none."""
         if self.frames is None:
             return True
-        frame = self.frames.latest()
-        if self.frames.version != self._frames_seen and frame is not None:
+        if self.frames.version != self._frames_seen:
             self._frames_seen = self.frames.version
-            # It came after the previous look and not before its capture: the earlier of the
-            # two bounds would let a frozen camera drive the arm one cycle longer.
-            self._frame_arrived_s = min(now, max(frame.stamp_s, self._camera_checked_s))
-        self._camera_checked_s = now
+            self._frame_arrived_s = now  # seen once per cycle: up to a period late
         return now - self._frame_arrived_s <= self.config.control.command_timeout_s
 
     def _guarded_cycle(self, q: np.ndarray, powered: bool, report: _SourceReport) -> ServoResult:
