@@ -23,7 +23,12 @@ import numpy as np
 
 from wheelarm.clock import Clock
 from wheelarm.config import Config
-from wheelarm.control.loop import ControlLoop, ControlStatus, MotionRefusedError
+from wheelarm.control.loop import (
+    ControlLoop,
+    ControlStatus,
+    MotionRefusedError,
+    reading_force_n,
+)
 from wheelarm.drivers import ContactReading, Frame, JointState
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
@@ -460,12 +465,7 @@ class PressTask:
         return reading is not None and reading.contact
 
     def _force_n(self, reading: ContactReading | None) -> float:
-        if reading is None:
-            return 0.0
-        if reading.force_n is not None:
-            return float(reading.force_n)
-        # Uncalibrated sensor: the normalised reading against the press force as full scale.
-        return float(reading.force) * self.cfg.max_force_n
+        return 0.0 if reading is None else reading_force_n(reading, self.cfg.max_force_n)
 
     def _vision_ready(self) -> bool:
         status = self.io.vision.status()
