@@ -521,10 +521,7 @@ class ControlLoop:
 
     def _blocked_axis(self) -> np.ndarray | None:
         """The finger axis while the sensor senses contact (no motion further along it)."""
-        reading = self._reading
-        if reading is None or not reading.contact:
-            return None
-        return self.limiter.finger_axis_in_camera
+        return self.limiter.finger_axis_in_camera if self._touching() else None
 
     def _watch_contact(self, powered: bool) -> None:
         """Back off on too much force in any mode; relieve a touch left behind."""
@@ -535,19 +532,15 @@ class ControlLoop:
             self._overforce_armed = self._relieve_armed = True
         if not powered or self._mode == "backoff":
             return
-        if self._hardware_fault:
-            # The arm answered this cycle: a touch the fault left behind can be freed now.
-            if reading.contact and self._relieve_armed:
-                self._relieve_armed = False
-                log.info("the finger was left touching something: backing off until it is free")
-                self._start_backoff("the finger was left touching something", relieve=True)
-            return
-        reason = too_hard(reading, self.config.task.max_force_n)
+        # After a servo fault the arm answered this cycle, so a touch it left can be freed;
+        # only the force limit waits for the fault to be cleared.
+        reason = None if self._hardware_fault else too_hard(reading, self.config.task.max_force_n)
+        left_behind = self._hardware_fault or self._mode in ("hold", "stopped")
         if reason is not None and self._overforce_armed:
             self._overforce_armed = False
             log.warning("%s: backing off", reason)
             self._start_backoff(reason, relieve=False)
-        elif reading.contact and self._relieve_armed and self._mode in ("hold", "stopped"):
+        elif reading.contact and self._relieve_armed and left_behind:
             self._relieve_armed = False
             log.info("the finger was left touching something: backing off until it is free")
             self._start_backoff("the finger was left touching something", relieve=True)
