@@ -23,9 +23,9 @@ WATCH_S = 3.0  # how long a cell follows the task after the fault before a STOP 
 PHASE_ATTEMPTS = 2  # touches a cell may take to reach its phase before the fault
 STALL_S = 0.5  # a host stall lasts this long; every other fault until the cell ends
 RECOVER_S = 1.5  # a servo bus reconnects within this after its fault clears (s)
-# 10 frames/s cut the vision's work per simulated second: the matrix is about faults, not
+# 15 frames/s halve the vision's work per simulated second: the matrix is about faults, not
 # about vision quality.
-MATRIX_OVERRIDES = ("sim.camera_fps=10",)
+MATRIX_OVERRIDES = ("sim.camera_fps=15",)
 NOT_PLAIN = ("internal error", "Traceback", "Error:", "call resume()", "None")
 
 
@@ -97,7 +97,7 @@ async def phase_cell(sim: Sim, kind: str, phase: str) -> None:
         await sim.until(ready, TASK_LIMIT_S, f"{cell}: the phase")
         if sim.app.task is not None:
             break
-        # The task ended before the phase, with no fault yet: a try at 10 frames/s that lost
+        # The task ended before the phase, with no fault yet: a try at 15 frames/s that lost
         # the button; the cell is about the fault, so it tries again from home.
         assert_plain(sim.app.last_task.reason if sim.app.last_task else None, cell)
         await back_home(sim)

@@ -61,8 +61,9 @@ class RealClock:
 class LockstepClock:
     """Simulated time that only advances when every task is waiting on it.
 
-    Time jumps straight to the earliest sleeper once the loop has settled and no blocking job is
-    running, so a seeded run is reproducible and runs as fast as the CPU allows.
+    Time jumps straight to the earliest sleeper once the loop has settled; blocking jobs run on
+    the loop's thread in its order, so a seeded run is reproducible and runs as fast as one core
+    allows.
     """
 
     lockstep = True
@@ -71,8 +72,9 @@ class LockstepClock:
         self._t = start_s
         self._heap: list[tuple[float, int, asyncio.Future[None]]] = []
         self._order = itertools.count()
-        self._busy = 0
         self._settle_rounds = settle_rounds
+        self._jobs = 0
+        self._threads = 0
         self._sleeper_added: asyncio.Event | None = None
 
     def now(self) -> float:
@@ -92,22 +94,36 @@ class LockstepClock:
         await fut
 
     async def run_blocking(self, fn: Callable[..., T], *args: object) -> T:
-        # Time stands still while the job runs: simulated compute is free but ordered.
-        self._busy += 1
+        # Time stands still while the job runs: simulated compute is free. It runs right here,
+        # on the loop's thread, so that jobs finish in the loop's (deterministic) order and not
+        # in whichever order threads happen to: a seed then fixes every result.
+        try:
+            return fn(*args)
+        finally:
+            self._jobs += 1
+
+    async def run_in_thread(self, fn: Callable[..., T], *args: object) -> T:
+        """A blocking job in a thread of its own; time still stands still until it ends (for
+        benchmarks that time stages on a core of their own; a seed no longer fixes the run)."""
+        self._threads += 1
         try:
             return await asyncio.to_thread(fn, *args)
         finally:
-            self._busy -= 1
+            self._threads -= 1
+            self._jobs += 1
 
     async def _settle(self) -> None:
-        idle = 0
+        # Settled: this many loop rounds in a row with no job in a thread and none finishing
+        # (what a job computed usually sets off more work, one round at a time).
+        idle, jobs = 0, self._jobs
         while idle < self._settle_rounds:
-            if self._busy:
+            if self._threads:
                 idle = 0
                 await asyncio.sleep(0.0002)
-            else:
-                idle += 1
-                await asyncio.sleep(0)
+                continue
+            await asyncio.sleep(0)
+            idle = idle + 1 if self._jobs == jobs else 0
+            jobs = self._jobs
 
     def _pop_due(self) -> None:
         t_next = self._heap[0][0]

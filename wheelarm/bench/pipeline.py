@@ -91,7 +91,7 @@ class TimingClock(LockstepClock):
                         self.by_frame[name].append((seq, elapsed))
                         self.cpu_by_frame[name].append((seq, cpu))
 
-        return await super().run_blocking(timed)
+        return await self.run_in_thread(timed)
 
 
 @dataclass(frozen=True)
@@ -318,7 +318,10 @@ async def replay(
     frames: Topic[Frame] = Topic("frames")
     ranges: Topic[RangeReading] = Topic("ranges")
     joints: Topic[JointState] = Topic("joints")
-    pipeline = VisionPipeline(config, clock, frames, ranges, joints)
+    # The mapper in a thread of its own, as in the app: its bundle adjustment runs beside the
+    # stages, on the other core, as PTAM splits tracking and mapping.
+    mapper = ThreadPoolExecutor(1, thread_name_prefix="mapper")
+    pipeline = VisionPipeline(config, clock, frames, ranges, joints, executor=mapper)
     events: list[tuple[float, int, Any]] = []
     events += [(j.stamp_s, 0, j) for j in rec.joints]
     events += [(r.stamp_s, 1, r) for r in rec.ranges]
@@ -349,6 +352,7 @@ async def replay(
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
         await pipeline.close()
+        mapper.shutdown(wait=True)
     wall_s = time.perf_counter() - wall_start
     timings = clock.timings
     stages, per_frame = _stage_stats(timings, clock.by_frame)

@@ -21,6 +21,7 @@ from wheelarm.config import Config
 from wheelarm.drivers import Frame, JointState, RangeReading
 from wheelarm.errors import TargetRejectedError
 from wheelarm.geometry import invert
+from wheelarm.inline_executor import InlineExecutor
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
 from wheelarm.vision.ptam.ptam import Ptam
@@ -216,6 +217,12 @@ class VisionPipeline:
         self.target_cam: Topic[TargetEstimate] = Topic("target_cam")
         self.arm = ArmModel.from_config(config.robot)
         self.tracker = SiftTracker(config.vision)
+        if clock.lockstep:
+            # A lockstep run is a function of its seed: mapping runs inside the tracking job
+            # (no simulated time), and OpenCV's generator (FLANN's trees) starts from the seed,
+            # not from wherever an earlier run on this thread left it.
+            cv2.setRNGSeed(config.sim.seed & 0x7FFFFFFF)
+            executor = executor or InlineExecutor()
         self.ptam = ptam if ptam is not None else Ptam(config.camera_model, config.vision, executor)
         self.scale_estimator = ScaleEstimator.from_config(config)
         self.target_estimator = TargetEstimator(config.camera_model, config.vision)

@@ -125,7 +125,11 @@ class Initializer:
 
         ``prior`` is the camera-to-base pose from forward kinematics (metric) at ``stamp_s``.
         """
-        if self._ref is None or self._prev is None or self._ref_px.shape[0] == 0:
+        # A reference without the arm's pose could never give the map its metric units: the
+        # first frame that has one (the arm's first report can come after the first frame)
+        # becomes the reference instead.
+        no_prior_yet = self._ref_prior is None and prior is not None
+        if self._ref is None or self._prev is None or self._ref_px.shape[0] == 0 or no_prior_yet:
             self._start(gray, stamp_s, prior)
             return None
         fwd, st1, _ = cv2.calcOpticalFlowPyrLK(
