@@ -126,6 +126,7 @@ control:
 task:
   standoff_m: 0.05          # finger-to-button distance before the guarded press (m)
   press_speed_mps: 0.02     # guarded straight press speed along the panel normal (m/s)
+  push_speed_mps: 0.01      # ... and after the first touch: a gentler push, and half the travel the servos coast on if the host stalls then (m/s)
   contact_search_m: 0.004   # abort when no contact this far past where the button should be; at most press_travel_m, since with a dead sensor this is about how far the finger goes past the surface (the vision's depth error and the arm's model error over the stroke come on top) (m)
   press_travel_m: 0.005     # after the first touch, push at most this much further to reach press_force_n (m)
   press_force_n: 3.0        # stop pushing at this force (N)

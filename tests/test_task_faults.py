@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Any
+
 import numpy as np
 import pytest
 
 from tests.task_harness import Sim, start_sim
 from wheelarm.errors import TargetRejectedError
+from wheelarm.task import STROKE_SONAR_SEARCH_M
+from wheelarm.vision.target import TargetEstimate
 
 pytestmark = pytest.mark.slow
 
-VISION_DEPTH_ERROR_M = 0.0015  # what the press may lose to the vision's depth error (m)
+FAR_BIAS_M = 0.004  # a vision that puts the button this much too far (m)
+SERVO_OVERSHOOT_M = 0.001  # how far the finger runs on after a halt at the push speed (m)
 
 
 async def approaching(sim: Sim) -> None:
@@ -70,26 +76,53 @@ async def test_servo_bus_timeout_halts_reports_and_recovers() -> None:
         await sim.close()
 
 
+async def _stuck_at_zero_when_pressing(sim: Sim) -> dict[str, Any]:
+    """Inject a finger sensor stuck at zero as the press starts; the truth after the abort."""
+    await sim.touch()
+    await sim.until(lambda: sim.app.state == "pressing", 40, "press start")
+    sim.world.inject_fault("contact_stuck")  # stuck at what it reads now: nothing
+    await sim.until(lambda: sim.app.task is None, 20, "abort with a stuck sensor")
+    last = sim.app.last_task
+    assert last is not None and last.outcome == "aborted"
+    assert last.reason == "the finger sensor did not respond: check the sensor and its cable"
+    truth = sim.truth()
+    assert truth["max_force_n"] <= sim.app.config.task.max_force_n
+    fingertip = np.asarray(truth["fingertip_base_m"])
+    wall = truth["wall"]
+    clearance = float(np.dot(fingertip - np.asarray(wall["point_base_m"]), wall["normal_base"]))
+    assert clearance > 0.01, "the arm must back off after the abort"
+    return truth
+
+
 async def test_a_sensor_stuck_at_zero_is_caught_within_the_press_travel() -> None:
     sim = await start_sim()
     try:
-        await sim.touch()
-        await sim.until(lambda: sim.app.state == "pressing", 40, "press start")
-        sim.world.inject_fault("contact_stuck")  # stuck at what it reads now: nothing
-        await sim.until(lambda: sim.app.task is None, 20, "abort with a stuck sensor")
-        last = sim.app.last_task
-        assert last is not None and last.outcome == "aborted"
-        assert last.reason == "the finger sensor did not respond: check the sensor and its cable"
-        truth = sim.truth()
-        task = sim.app.config.task
-        assert truth["max_force_n"] <= task.max_force_n
-        # The search ends contact_search_m past the vision's surface; the vision's own depth
-        # error comes on top (about 1 mm here; 4.4-5.2 mm seen against press_travel_m = 5).
-        assert 0.0 < truth["max_depth_m"] <= task.contact_search_m + VISION_DEPTH_ERROR_M
-        fingertip = np.asarray(sim.truth()["fingertip_base_m"])
-        wall = sim.truth()["wall"]
-        clearance = float(np.dot(fingertip - np.asarray(wall["point_base_m"]), wall["normal_base"]))
-        assert clearance > 0.01, "the arm must back off after the abort"
+        truth = await _stuck_at_zero_when_pressing(sim)
+        assert 0.0 < truth["max_depth_m"] <= sim.app.config.task.press_travel_m
+    finally:
+        await sim.close()
+
+
+async def test_the_sonar_ends_a_silent_stroke_when_the_vision_puts_the_button_too_far() -> None:
+    sim = await start_sim()
+    try:
+        # The vision's estimate of the button 4 mm further than it is, along its normal: alone,
+        # the search would end 8 mm past the surface.
+        targets = sim.app.vision.target_cam
+        publish = targets.publish
+
+        def too_far(estimate: TargetEstimate) -> None:
+            normal = np.asarray(estimate.normal_cam, dtype=float)
+            shifted = np.asarray(estimate.position_cam_m) - FAR_BIAS_M * normal
+            publish(dataclasses.replace(estimate, position_cam_m=shifted))
+
+        targets.publish = too_far  # type: ignore[method-assign]
+        truth = await _stuck_at_zero_when_pressing(sim)
+        # The stroke ends STROKE_SONAR_SEARCH_M past the sonar's surface; here the sonar hears
+        # the plate, which the button's cap stands proud of, and the servos' lag comes on top.
+        bound_m = sim.world.scene.cap_height_m + STROKE_SONAR_SEARCH_M + SERVO_OVERSHOOT_M
+        assert 0.0 < truth["max_depth_m"] <= bound_m
+        assert truth["max_depth_m"] < FAR_BIAS_M + sim.app.config.task.contact_search_m
     finally:
         await sim.close()
 

@@ -242,6 +242,9 @@ class TaskConfig(Section):
 
     standoff_m: float = Field(0.05, gt=0, description="finger to button before the press")
     press_speed_mps: float = Field(0.02, gt=0, le=0.05, description="guarded approach speed")
+    push_speed_mps: float = Field(
+        0.01, gt=0, le=0.05, description="the press stroke's speed after the first touch"
+    )
     contact_search_m: float = Field(
         0.004, gt=0, description="abort if no contact this far past the expected surface"
     )

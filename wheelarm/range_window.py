@@ -18,6 +18,10 @@ class RangeWindow:
         if reading.status == "ok" and reading.distance_m is not None:
             self._readings.append((reading.stamp_s, reading.distance_m))
 
+    def since(self, stamp_s: float) -> list[tuple[float, float]]:
+        """(stamp, range) of the kept readings newer than ``stamp_s``, oldest first."""
+        return [(stamp, d) for stamp, d in self._readings if stamp > stamp_s]
+
     def median_m(self, now_s: float, max_age_s: float, min_count: int) -> float | None:
         """Median of the readings younger than ``max_age_s``; None with fewer than ``min_count``."""
         fresh = [d for stamp, d in self._readings if now_s - stamp <= max_age_s]

@@ -34,6 +34,7 @@ from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
 from wheelarm.range_window import RangeWindow
 from wheelarm.reach import solve_press_pose
+from wheelarm.stroke_sonar import StrokeSonar
 from wheelarm.topics import Topic
 from wheelarm.vision.pipeline import VisionPipeline
 from wheelarm.vision.target import TargetEstimate
@@ -64,6 +65,14 @@ SONAR_MIN_READINGS = 3
 # finger this close to the panel by them (or past it) means the sensor failed, not the vision.
 SENSOR_CHECK_S = 0.5
 SENSOR_PAST_SURFACE_M = 0.001
+SLOW_BEFORE_SURFACE_M = 0.002  # the stroke goes on at task.push_speed_mps from here on (m)
+SENSOR_SILENT = "the finger sensor did not respond: check the sensor and its cable"
+# During the stroke the sonar's own surface (median of at least this many readings) bounds the
+# search too: no touch this far past it ends the stroke. Its readings scatter 3 mm each and it
+# may see the plate behind a proud cap, so the margin is wide; the vision's search usually ends
+# first.
+STROKE_SONAR_READINGS = 5
+STROKE_SONAR_SEARCH_M = 0.001
 # PBVS near its goal but never inside the fine thresholds (target jitter, a stiff joint): held
 # this close this long, the finger is in front of the button; the press follows the button
 # sideways anyway.
@@ -103,6 +112,8 @@ class TaskResult:
     duration_s: float
     pressed_at_s: float | None = None
     peak_force_n: float = 0.0
+    # Where the finger first touched, past (+) or short of (-) where the vision put the surface.
+    surface_error_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -167,6 +178,7 @@ class PressTask:
         self._start_q: np.ndarray | None = None
         self._pressed_at_s: float | None = None
         self._peak_force_n = 0.0
+        self._surface_error_m: float | None = None
         self._lost_since_s: float | None = None
 
     # control from outside ------------------------------------------------------------------
@@ -218,6 +230,7 @@ class PressTask:
             self.io.clock.now() - self.started_s,
             self._pressed_at_s,
             self._peak_force_n,
+            self._surface_error_m,
         )
 
     def _enter(self, state: TaskState) -> None:
@@ -299,7 +312,8 @@ class PressTask:
         # With a dead sensor the search is all the travel past the surface there is: it ends
         # contact_search_m past where the vision puts the button. Both it and the push after
         # the first touch leave room for what the servos do on their own if the host stalls.
-        travel_m = self.cfg.press_travel_m - self.cfg.press_speed_mps * self.coast_s()
+        push_mps = min(self.cfg.push_speed_mps, self.cfg.press_speed_mps)
+        travel_m = self.cfg.press_travel_m - push_mps * self.coast_s()
         reach_m = self.cfg.standoff_m + min(self.cfg.contact_search_m, travel_m)
         self.io.control.guarded_move(
             None,
@@ -310,6 +324,10 @@ class PressTask:
             after_touch_m=travel_m,
             follow_target=True,
             pushes=True,
+            after_touch_speed_mps=push_mps,
+            # The surface may be nearer than the vision says: slow before it, so that a touch
+            # found early is as gentle and a dead sensor's search overshoots no more.
+            slow_from_m=self.cfg.standoff_m - SLOW_BEFORE_SURFACE_M,
         )
         await self._press_stroke(reach_m)
         self._pressed_at_s = self.io.clock.now()
@@ -322,6 +340,8 @@ class PressTask:
     async def _press_stroke(self, reach_m: float) -> None:
         """Until the press force is reached; aborts when the stroke ends without it."""
         frozen = FrozenReading()
+        sonar = StrokeSonar(STROKE_SONAR_READINGS)
+        sonar_seen_s = self.io.clock.now() - SONAR_MAX_AGE_S
         done_since_s: float | None = None
         while True:
             await self.io.clock.sleep(POLL_S / 2)
@@ -334,6 +354,11 @@ class PressTask:
             status = self._control_status()
             if status is None or status.mode != "guarded":
                 continue
+            if status.touched_at_m is None and status.travelled_m is not None:
+                sonar_seen_s = self._place_sonar(sonar, sonar_seen_s, status.travelled_m)
+                self._check_past_sonar_surface(sonar, status.travelled_m)
+            if status.touched_at_m is not None and self._surface_error_m is None:
+                self._surface_error_m = status.touched_at_m - self.cfg.standoff_m
             if status.guard_triggered:
                 return
             if status.move_done and status.touched_at_m is not None:
@@ -348,6 +373,35 @@ class PressTask:
             late_touch = self._touching() and self.io.clock.now() - (done_since_s or 0.0) < 0.2
             if status.move_done and not late_touch:
                 raise TaskAbort(await self._no_touch_reason(reach_m))
+
+    def _place_sonar(self, sonar: StrokeSonar, seen_s: float, travelled_m: float) -> float:
+        """Feed the stroke's new sonar readings; returns the newest stamp taken."""
+        sonar.note_travel(self.io.clock.now(), travelled_m)
+        if self.io.ranges is None:
+            return seen_s
+        for stamp_s, range_m in self.io.ranges.since(seen_s):
+            gap_m = self._gap_at_range(range_m)
+            if gap_m is not None:
+                sonar.add(stamp_s, gap_m)
+            seen_s = stamp_s
+        return seen_s
+
+    def _check_past_sonar_surface(self, sonar: StrokeSonar, travelled_m: float) -> None:
+        """A silent finger sensor well past where the sonar puts the panel has failed.
+
+        The vision's surface can be some millimetres off; the sonar's is not tied to it. The
+        search stops at the nearer of the two, so a dead sensor costs no more travel than that.
+        """
+        surface_m = sonar.surface_m()
+        if surface_m is None or travelled_m < surface_m + STROKE_SONAR_SEARCH_M:
+            return
+        self.io.control.hold()
+        log.warning(
+            "no touch %.1f mm past the sonar's surface (%d readings)",
+            1000 * (travelled_m - surface_m),
+            sonar.readings,
+        )
+        raise TaskAbort(SENSOR_SILENT)
 
     async def _no_touch_reason(self, reach_m: float) -> str:
         """Why the stroke found nothing: the sensor, when the sonar puts the finger at the panel.
@@ -365,7 +419,7 @@ class PressTask:
                 break
         if gap_m is not None and gap_m <= SENSOR_PAST_SURFACE_M:
             log.warning("no touch sensed with the sonar %.1f mm from the panel", 1000 * gap_m)
-            return "the finger sensor did not respond: check the sensor and its cable"
+            return SENSOR_SILENT
         return (
             f"no contact within {reach_m * 100:.1f} cm: the button is not where it looked, "
             "or the finger sensor does not respond"
@@ -445,11 +499,15 @@ class PressTask:
     def sonar_gap_m(self, max_age_s: float = SONAR_MAX_AGE_S) -> float | None:
         """Finger-to-panel distance along the panel normal by the sonar, if it has readings
         (the median of at least ``SONAR_MIN_READINGS`` of the last ``max_age_s``)."""
-        target = self.io.vision.target_cam.latest()
-        if self.io.ranges is None or target is None:
+        if self.io.ranges is None:
             return None
         range_m = self.io.ranges.median_m(self.io.clock.now(), max_age_s, SONAR_MIN_READINGS)
-        if range_m is None:
+        return None if range_m is None else self._gap_at_range(range_m)
+
+    def _gap_at_range(self, range_m: float) -> float | None:
+        """The finger-to-panel gap a sonar range means, on the plane the vision fits."""
+        target = self.io.vision.target_cam.latest()
+        if target is None:
             return None
         mounts = self.io.model.mounts
         to_camera = invert(mounts["camera"])

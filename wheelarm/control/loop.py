@@ -75,6 +75,7 @@ log = logging.getLogger(__name__)
 Mode = Literal["hold", "jog", "pbvs", "guarded", "backoff", "stopped", "fault"]
 
 _JITTER_WINDOW = 500  # periods kept for the jitter percentile (10 s at 50 Hz)
+_RELIEF_CLEARANCE_M = 0.001  # a relieved finger goes on this far once the sensor is free (m)
 _TIMING_EVERY = 10  # the rate and jitter figures are recomputed every this many periods
 _HISTORY_S = 1.0  # joint history kept to re-express delayed targets (s)
 _MAX_AIM_SHIFT_M = 0.005  # a press line is never re-aimed further sideways than this (m)
@@ -150,6 +151,8 @@ class _GuardedRequest:
     after_touch_m: float
     follow_target: bool
     pushes: bool = False
+    after_touch_speed_mps: float | None = None
+    slow_from_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -236,6 +239,7 @@ class ControlLoop:
         self._gated = False  # the last cycle removed motion into a contact
         self._overforce_armed = True
         self._relieve_armed = True
+        self._free_at_m: float | None = None
         self._backoff: _Backoff | None = None
         self._hardware_fault = False
         # The camera's frames, when the loop may see them: a frozen or dropped camera halts a
@@ -264,6 +268,8 @@ class ControlLoop:
         self._touched_at_m: float | None = None
         self._follow_target = False
         self._pushes = False
+        self._after_touch_speed_mps: float | None = None
+        self._slow_from_m: float | None = None
         self._move_done = False
         self._guard_triggered = False
         self._commands: Topic[_Command] = Topic("joint_command")
@@ -361,6 +367,8 @@ class ControlLoop:
         after_touch_m: float = 0.0,
         follow_target: bool = False,
         pushes: bool = False,
+        after_touch_speed_mps: float | None = None,
+        slow_from_m: float | None = None,
     ) -> None:
         """Move the finger along a straight line at constant speed until done or guarded.
 
@@ -368,8 +376,10 @@ class ControlLoop:
         fixed in space (default: the finger's pressing axis); ``speed_mps`` defaults to
         ``task.press_speed_mps``, ``distance_m`` to ``task.contact_search_m`` past the standoff.
         When ``touched()`` first turns true the move ends ``after_touch_m`` past that point
-        instead: the search distance bounds where the surface may be, and a surface found late
-        still gets the travel a press needs. With ``follow_target`` the line is re-aimed
+        (at ``after_touch_speed_mps`` from there, or from ``slow_from_m`` of travel on if that
+        comes first) instead: the search distance bounds
+        where the surface may be, and a surface found late still gets the travel a press
+        needs. With ``follow_target`` the line is re-aimed
         sideways through each fresh target on ``targets`` until the first touch, so the
         arm's own kinematic errors over the stroke do not move the finger off the button.
         Only a move with ``pushes`` may go further into a sensed contact (the press stroke);
@@ -393,6 +403,8 @@ class ControlLoop:
             after_touch_m=float(after_touch_m),
             follow_target=follow_target,
             pushes=pushes,
+            after_touch_speed_mps=after_touch_speed_mps,
+            slow_from_m=slow_from_m,
         )
         if direction.shape != (3,) or not np.all(np.isfinite(direction)):
             raise ValueError(f"direction must be 3 finite numbers (got {direction})")
@@ -555,13 +567,24 @@ class ControlLoop:
             direction_cam=-axis,
             speed_mps=self.config.control.backoff_speed_mps,
             distance_m=self.config.control.backoff_m,
-            guard=(lambda: not self._touching()) if relieve else None,
+            guard=self._freed if relieve else None,
             touched=None,
             after_touch_m=0.0,
             follow_target=False,
         )
         self._backoff = _Backoff(reason, relieve, then, fault, hardware)
+        self._free_at_m = None
         self._mode = "backoff"
+
+    def _freed(self) -> bool:
+        """The relief's end: no contact sensed, and ``_RELIEF_CLEARANCE_M`` further, past the
+        band where the sensor's hysteresis already says "free" while the finger still rests."""
+        if self._guarded is None or self._touching():
+            self._free_at_m = None
+            return False
+        if self._free_at_m is None:
+            self._free_at_m = self._guarded.travelled_m
+        return self._guarded.travelled_m - self._free_at_m >= _RELIEF_CLEARANCE_M
 
     def _touching(self) -> bool:
         return self._reading is not None and self._reading.contact
@@ -690,6 +713,8 @@ class ControlLoop:
             self._touched_at_m = None
             self._follow_target = req.follow_target
             self._pushes = req.pushes
+            self._after_touch_speed_mps = req.after_touch_speed_mps
+            self._slow_from_m = req.slow_from_m
             self._guarded_request = None
         assert self._guarded is not None
         self._extend_on_touch()
@@ -732,8 +757,15 @@ class ControlLoop:
         cam = self.model.forward(q, "camera")
         self._guarded.aim_through(cam[:3, :3] @ position + cam[:3, 3], _MAX_AIM_SHIFT_M)
 
+    def _slow_down(self) -> None:
+        assert self._guarded is not None
+        if self._after_touch_speed_mps is not None:
+            self._guarded.speed_mps = min(self._guarded.speed_mps, self._after_touch_speed_mps)
+
     def _extend_on_touch(self) -> None:
         assert self._guarded is not None
+        if self._slow_from_m is not None and self._guarded.travelled_m >= self._slow_from_m:
+            self._slow_down()
         if self._touched is None or self._touched_at_m is not None or self._guard_triggered:
             return
         try:
@@ -745,6 +777,7 @@ class ControlLoop:
         if touched:
             self._touched_at_m = self._guarded.travelled_m
             self._guarded.distance_m = self._touched_at_m + self._after_touch_m
+            self._slow_down()
             self._move_done = False
 
     def _retime(self, target: CameraTarget, q_now: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
