@@ -139,10 +139,12 @@ def test_two_trial_smoke_run(config: Config) -> None:
         "time_s",
         "contact_error_mm",
         "peak_force_n",
+        "surface_error_mm",
         "wrong_buttons",
         "per_trial",
     }
     assert set(result["time_s"]) == {"p50", "p95"}
+    assert set(result["surface_error_mm"]) == {"p50", "p95", "max"}
     assert set(result["contact_error_mm"]) == {"p50", "p95", "max"}
     assert set(result["peak_force_n"]) == {"max"}
     trials = result["per_trial"]

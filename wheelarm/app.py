@@ -68,6 +68,7 @@ class TaskOutcome:
     outcome: str
     reason: str | None
     duration_s: float
+    surface_error_m: float | None = None  # first touch past (+) the surface the vision saw
 
 
 def resolve_token(config: Config) -> str:
@@ -114,8 +115,9 @@ class App:
         self.model: ArmModel
         self.task: PressTask | None = None
         self._task_future: asyncio.Task[None] | None = None
-        # The mapper's bundle adjustment gets its own thread so it never delays tracking.
-        self._mapper_pool = worker_pool(1, "mapper")
+        # The mapper's bundle adjustment gets its own thread so it never delays tracking (on
+        # the lockstep clock the pipeline maps inline instead, so that a seed fixes the run).
+        self._mapper_pool = None if self.clock.lockstep else worker_pool(1, "mapper")
         self.camera: CameraDriver
         self.range_sensor: RangeDriver
         self.contact: ContactDriver
@@ -144,7 +146,8 @@ class App:
             self.topics.joints,
             executor=self._mapper_pool,
         )
-        self._stack.callback(self._mapper_pool.shutdown, wait=False, cancel_futures=True)
+        if self._mapper_pool is not None:
+            self._stack.callback(self._mapper_pool.shutdown, wait=False, cancel_futures=True)
         self.overlays.append(self.vision.draw_overlay)
         # The control loop only reads the target topic, and TargetEstimate is a CameraTarget.
         targets = cast("Topic[CameraTarget]", self.vision.target_cam)
@@ -331,7 +334,9 @@ class App:
             log.exception("press task failed")
             self.halt("press task failed")
             result = TaskResult("aborted", f"internal error: {exc}", 0.0)
-        self.last_task = TaskOutcome(result.outcome, result.reason, result.duration_s)
+        self.last_task = TaskOutcome(
+            result.outcome, result.reason, result.duration_s, result.surface_error_m
+        )
         self._state = result.outcome
         self.task = None
 
@@ -427,6 +432,7 @@ class App:
                     "outcome": self.last_task.outcome,
                     "reason": self.last_task.reason,
                     "duration_s": self.last_task.duration_s,
+                    "surface_error_m": self.last_task.surface_error_m,
                 }
                 if self.last_task
                 else None

@@ -213,8 +213,7 @@ def run_trial(
     """
     started = time.perf_counter()
     try:
-        cfg = trial_config(config, seed, calibrate_finger)
-        record = asyncio.run(_trial(cfg, seed, budget_s, start, calibrate_finger))
+        record = asyncio.run(_trial(config, seed, budget_s, start, calibrate_finger))
     except StartPoseError as exc:
         record = _empty_record(seed, "setup", str(exc))
     except Exception as exc:
@@ -241,14 +240,31 @@ def _empty_record(seed: int, outcome: str, reason: str) -> dict[str, Any]:
     }
 
 
-async def _trial(
-    config: Config, seed: int, budget_s: float, start_kind: StartKind, calibrate_finger: bool
-) -> dict[str, Any]:
-    # The imports pull in the whole app; keep them out of the parent that only fans out trials.
-    from wheelarm_sim.world import SHARED_KEY, SimWorld
+@dataclass
+class PreparedTrial:
+    """A trial's arm before the touch: its calibrated config, start pose and buttons."""
 
-    from wheelarm.app import App
+    config: Config  # with the finger mount the calibration measured
+    world: Any  # the trial's lockstep world, the arm at the start pose
+    clock: LockstepClock
+    start: StartPose
+    targets: list[int]  # buttons in view there that the arm can press
+    rng: np.random.Generator  # picks the target, as it did for the start pose
+    correction_mm: list[float] | None
 
+    @property
+    def finger_xyz_m(self) -> tuple[float, ...]:
+        return tuple(self.config.robot.mounts.finger.xyz)
+
+
+async def prepare(
+    config: Config, seed: int, start_kind: StartKind = "random", calibrate_finger: bool = True
+) -> PreparedTrial:
+    """The trial's world, its finger calibrated (``wheelarm calibrate finger``) and the arm
+    at its start pose: the same for the lockstep and the real-time benchmark."""
+    from wheelarm_sim.world import SimWorld
+
+    config = trial_config(config, seed, calibrate_finger)
     clock = LockstepClock()
     world = SimWorld(config, clock)
     correction_mm = None
@@ -256,6 +272,24 @@ async def _trial(
         config, correction_mm = await _calibrate_finger(config, clock, world)
     rng = np.random.default_rng(np.random.SeedSequence([seed & 0xFFFFFFFF, 0x7A5C]))
     start, targets = _place_arm(config, world, rng, start_kind)
+    return PreparedTrial(config, world, clock, start, targets, rng, correction_mm)
+
+
+def prepare_trial(config: Config, seed: int, calibrate_finger: bool = True) -> PreparedTrial:
+    """``prepare`` in an event loop of its own (from synchronous code)."""
+    return asyncio.run(prepare(config, seed, "random", calibrate_finger))
+
+
+async def _trial(
+    config: Config, seed: int, budget_s: float, start_kind: StartKind, calibrate_finger: bool
+) -> dict[str, Any]:
+    # The imports pull in the whole app; keep them out of the parent that only fans out trials.
+    from wheelarm_sim.world import SHARED_KEY
+
+    from wheelarm.app import App
+
+    prepared = await prepare(config, seed, start_kind, calibrate_finger)
+    config, clock, world = prepared.config, prepared.clock, prepared.world
     # The world recorded its first frame's pose at creation, before the arm was placed: let a
     # few frame periods pass so the camera's first frame is one taken from the start pose.
     await clock.advance(PLACED_FRAMES / config.sim.camera_fps)
@@ -265,10 +299,20 @@ async def _trial(
     app.context.shared[SHARED_KEY] = world
     await app.start()
     try:
-        record = await _drive(app, clock, world, config, seed, start, targets, rng, budget_s)
+        record = await _drive(
+            app,
+            clock,
+            world,
+            config,
+            seed,
+            prepared.start,
+            prepared.targets,
+            prepared.rng,
+            budget_s,
+        )
     finally:
         await app.stop()
-    record["finger_correction_mm"] = correction_mm
+    record["finger_correction_mm"] = prepared.correction_mm
     return record
 
 
@@ -423,6 +467,8 @@ def _judge(
         wrong_buttons=wrong,
         collisions=len(truth["collisions"]),
     )
+    if last is not None and last.surface_error_m is not None:
+        record["surface_error_mm"] = round(1000.0 * last.surface_error_m, 3)
     if hits:
         record["time_s"] = round(float(hits[0]["time_s"]) - touched_s, 3)
         record["contact_error_mm"] = round(1000.0 * float(hits[0]["offset_m"]), 3)
@@ -456,6 +502,9 @@ def summarise(per_trial: list[dict[str, Any]]) -> dict[str, Any]:
     times = [t["time_s"] for t in per_trial if t["time_s"] is not None]
     errors = [t["contact_error_mm"] for t in per_trial if t["contact_error_mm"] is not None]
     forces = [t["peak_force_n"] for t in per_trial if t["peak_force_n"] is not None]
+    surface = [
+        abs(t["surface_error_mm"]) for t in per_trial if t.get("surface_error_mm") is not None
+    ]
     wrong = sum(len(t["wrong_buttons"]) for t in per_trial)
     successes = sum(1 for t in per_trial if t["success"])
     return {
@@ -468,6 +517,12 @@ def summarise(per_trial: list[dict[str, Any]]) -> dict[str, Any]:
             "max": round(max(errors), 3) if errors else None,
         },
         "peak_force_n": {"max": round(max(forces), 3) if forces else None},
+        # How far the first touch was from the surface the vision predicted, either way.
+        "surface_error_mm": {
+            "p50": _percentile(surface, 50),
+            "p95": _percentile(surface, 95),
+            "max": round(max(surface), 3) if surface else None,
+        },
         "wrong_buttons": wrong,
         "per_trial": per_trial,
     }
