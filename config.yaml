@@ -148,6 +148,7 @@ web:
 sim:
   seed: 1                  # world seed: panel, textures, model errors, noise (-)
   clock: realtime          # realtime (interactive) or lockstep (tests, benchmarks)
+  world: null              # Unix socket of a world process (python -m wheelarm_sim.world_server) to use instead of an in-process world; realtime only
   camera_fps: 30.0         # simulated camera frame rate (frames/s)
   sonar_hz: 16.0           # simulated HC-SR04 measurement rate (Hz)
   sonar_noise_m: 0.003     # sonar range noise std (m)

@@ -87,6 +87,19 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="task: skip the per-trial finger calibration (the raw build errors)",
     )
+    bench.add_argument(
+        "--realtime",
+        action="store_true",
+        help="task: on the wall clock, `wheelarm run` touched over its web API, the simulated "
+        "world in a process of its own",
+    )
+    bench.add_argument(
+        "--cpu-budget",
+        type=_fraction,
+        default=None,
+        metavar="F",
+        help="task --realtime: hold the app to this fraction of one core (Linux cgroups, root)",
+    )
 
     cal = sub.add_parser(
         "calibrate", parents=[common], help="calibrate the camera, the joints or the finger"
@@ -137,6 +150,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r}: must be at least 1")
+    return value
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text}: a fraction of one core, in (0, 1]")
     return value
 
 
@@ -262,6 +285,10 @@ def _print_result(result: dict[str, Any], as_json: bool) -> None:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     config = _load(args)
+    if (args.realtime or args.cpu_budget is not None) and args.which != "task":
+        raise SystemExit("wheelarm bench: --realtime and --cpu-budget belong to `bench task`")
+    if args.cpu_budget is not None and not args.realtime:
+        raise SystemExit("wheelarm bench: --cpu-budget needs --realtime (lockstep time waits)")
     if args.which == "control":
         from wheelarm.bench.control import run_control_bench
 
@@ -277,6 +304,17 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from wheelarm.bench.pipeline import run_pipeline_bench
 
         result = run_pipeline_bench(config, rounds=args.trials or 3)
+    elif args.realtime:
+        from wheelarm.bench.realtime import run_realtime_bench
+
+        result = run_realtime_bench(
+            config,
+            args.config,
+            args.overrides,
+            trials=args.trials or 20,
+            cpu_budget=args.cpu_budget,
+            calibrate_finger=not args.no_finger_calibration,
+        )
     else:
         from wheelarm.bench.task import run_task_bench
 

@@ -342,6 +342,11 @@ class SimConfig(Section):
         False, description="draw the finger tip marker and rod into the camera image"
     )
     exposure_s: float = Field(0.01, gt=0, le=0.1, description="exposure time for motion blur")
+    world: str | None = Field(
+        None,
+        description="Unix socket of a world process (python -m wheelarm_sim.world_server) the "
+        "sim drivers use instead of a world of their own; needs clock realtime",
+    )
     errors: SimErrorsConfig = SimErrorsConfig()
     faults: SimFaultConfig = SimFaultConfig()
 
@@ -349,6 +354,8 @@ class SimConfig(Section):
     def _contact_hysteresis(self) -> SimConfig:
         if self.fsr_contact_off_n >= self.fsr_contact_on_n:
             raise ValueError("fsr_contact_off_n must be below fsr_contact_on_n (hysteresis)")
+        if self.world is not None and self.clock != "realtime":
+            raise ValueError("a world process runs on the wall clock: world needs clock realtime")
         return self
 
 

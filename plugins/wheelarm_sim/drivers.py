@@ -22,32 +22,43 @@ from wheelarm.drivers import (
     RangeStatus,
 )
 from wheelarm.errors import HardwareFaultError
+from wheelarm_sim.remote_world import RemoteWorld
 from wheelarm_sim.world import SHARED_KEY, SimWorld
+
+World = SimWorld | RemoteWorld
 
 
 class _SimDriver:
-    """Mixin: the shared world, created on ``start``."""
+    """Mixin: the shared world, created (or reached in its own process) on ``start``."""
 
     context: DriverContext
-    _world: SimWorld | None = None
+    _world: World | None = None
 
     @property
-    def world(self) -> SimWorld:
+    def world(self) -> World:
         if self._world is None:
             raise RuntimeError(f"{type(self).__name__} is not started; call start() first")
         return self._world
 
-    async def _attach(self) -> SimWorld:
+    async def _attach(self) -> World:
         shared = self.context.shared
         if SHARED_KEY not in shared:
             # Building the world takes ~0.1 s of CPU: off the loop. Drivers starting together
             # may both build one; the first stored wins (same seed, same world).
-            built = await self.context.clock.run_blocking(
-                SimWorld, self.context.config, self.context.clock
-            )
+            address = self.context.config.sim.world
+            built: World
+            if address is None:
+                built = await self.context.clock.run_blocking(
+                    SimWorld, self.context.config, self.context.clock
+                )
+            else:
+                built = await self.context.clock.run_blocking(RemoteWorld, address)
             shared.setdefault(SHARED_KEY, built)
-        self._world = SimWorld.shared(self.context)
-        return self._world
+        world = shared[SHARED_KEY]
+        if not isinstance(world, SimWorld | RemoteWorld):
+            raise TypeError(f"context.shared[{SHARED_KEY!r}] is not a simulated world")
+        self._world = world
+        return world
 
 
 class SimCamera(_SimDriver, CameraDriver):
@@ -57,7 +68,7 @@ class SimCamera(_SimDriver, CameraDriver):
         world = await self._attach()
         self._inflight: dict[int, asyncio.Future[Frame]] = {}
         # Textures take a few hundred ms to draw: do it now, off the loop.
-        await self.context.clock.run_blocking(lambda: world.renderer)
+        await self.context.clock.run_blocking(world.warm_renderer)
 
     async def next_frame(self, after_seq: int = -1) -> Frame:
         """The newest frame newer than ``after_seq``, waiting on the clock for it if needed."""
@@ -154,9 +165,7 @@ class SimArm(_SimDriver, ArmDriver):
 
     async def start(self) -> None:
         world = await self._attach()
-        self.capabilities = ArmCapabilities(
-            n_joints=world.nominal.n, coast_s=world.sim.servo_watchdog_s
-        )
+        self.capabilities = ArmCapabilities(n_joints=world.n_joints, coast_s=world.coast_s)
 
     async def stop(self) -> None:
         if self._world is not None:
@@ -176,7 +185,7 @@ class SimArm(_SimDriver, ArmDriver):
 
     async def command_velocity(self, qdot_rps: np.ndarray) -> None:
         qdot = np.asarray(qdot_rps, dtype=float)
-        n = self.world.nominal.n
+        n = self.world.n_joints
         if qdot.shape != (n,) or not np.all(np.isfinite(qdot)):
             raise ValueError(f"expected {n} finite joint velocities (rad/s), got {qdot_rps!r}")
         self._check_bus("goal velocity")
@@ -205,7 +214,7 @@ class SimArm(_SimDriver, ArmDriver):
         message = self.world.describe_faults("bus_timeout")
         if message:
             return Health(False, message)
-        torque = "on" if self.world.servo.torque_on else "off"
+        torque = "on" if self.world.torque_on() else "off"
         return Health(True, f"simulated arm running, torque {torque}")
 
 

@@ -237,6 +237,23 @@ class SimWorld:
 
     # -- arm ------------------------------------------------------------------------------
 
+    @property
+    def n_joints(self) -> int:
+        return self.nominal.n
+
+    @property
+    def coast_s(self) -> float:
+        """How long the servos go on after the last command (their watchdog)."""
+        return self.sim.servo_watchdog_s
+
+    def info(self) -> dict[str, Any]:
+        """What a driver needs to know about the world before it calls it."""
+        return {"n_joints": self.n_joints, "coast_s": self.coast_s}
+
+    def torque_on(self) -> bool:
+        with self._lock:
+            return self.servo.torque_on
+
     def set_joints(self, q_rad: np.ndarray | list[float]) -> None:
         """Teleport the arm (encoder angles); for tests and benchmarks."""
         with self._lock:
@@ -317,6 +334,10 @@ class SimWorld:
                     self._renderer = renderer
             self.set_finger_visible(True)
         return self._renderer
+
+    def warm_renderer(self) -> None:
+        """Draw the textures now (a few hundred ms), not at the first frame."""
+        self.renderer  # noqa: B018
 
     def set_finger_visible(self, visible: bool) -> None:
         """Draw the finger into later frames or not (it needs ``sim.render_finger`` to show)."""
@@ -522,6 +543,7 @@ class SimWorld:
                 "max_force_n": log.max_force_n,
                 "max_depth_m": log.max_depth_m,
                 "cpu_s": self._cpu_s,
+                "watchdog_trips": self.servo.watchdog_trips,
                 "force_n": self._touch.force_n,
                 "collisions": [dict(c) for c in log.collisions],
                 "wall": {

@@ -1,0 +1,211 @@
+"""The simulated world seen from another process: the sim drivers' calls over a Unix socket."""
+
+from __future__ import annotations
+
+import threading
+import time
+from multiprocessing.connection import Client, Connection
+from typing import Any
+
+import numpy as np
+
+from wheelarm.drivers import Frame
+from wheelarm.errors import HardwareFaultError
+from wheelarm_sim.world import FsrReading
+
+# What a client may call on the world process's SimWorld; nothing else is served.
+SERVED = frozenset(
+    {
+        "advance",
+        "camera_frozen",
+        "cached_frame",
+        "clear_faults",
+        "command_velocity",
+        "describe_faults",
+        "emergency_stop",
+        "fault_active",
+        "frame_dropped",
+        "frame_index_at",
+        "frame_time",
+        "fsr_reading",
+        "info",
+        "inject_fault",
+        "joint_state",
+        "render_frame",
+        "set_finger_visible",
+        "set_goal_positions",
+        "set_joints",
+        "set_torque",
+        "sonar_reading",
+        "sonar_sample_index_at",
+        "sonar_sample_time",
+        "take_host_stall",
+        "torque_on",
+        "true_force_n",
+        "true_joints",
+        "truth",
+        "warm_renderer",
+    }
+)
+# Errors that cross the socket as themselves; any other arrives as a RuntimeError.
+ERRORS: dict[str, type[Exception]] = {
+    "ValueError": ValueError,
+    "TypeError": TypeError,
+    "HardwareFaultError": HardwareFaultError,
+}
+
+
+class WorldGoneError(HardwareFaultError):
+    """The world process does not answer: for the app, the hardware is gone."""
+
+
+class RemoteWorld:
+    """The same calls as :class:`SimWorld`, answered by ``python -m wheelarm_sim.world_server``.
+
+    Each calling thread has its own connection, so a frame being rendered for the vision never
+    holds up the control loop's joint reads.
+    """
+
+    def __init__(self, address: str) -> None:
+        self.address = address
+        self._local = threading.local()
+        self._connections: list[Connection] = []
+        self._lock = threading.Lock()
+        info = self.info()
+        self.n_joints: int = int(info["n_joints"])
+        self.coast_s: float = float(info["coast_s"])
+
+    def _connection(self) -> Connection:
+        conn: Connection | None = getattr(self._local, "conn", None)
+        if conn is None:
+            try:
+                conn = Client(self.address, family="AF_UNIX")
+            except OSError as exc:
+                raise WorldGoneError(
+                    f"the simulated world at {self.address} does not answer: {exc}"
+                ) from exc
+            self._local.conn = conn
+            with self._lock:
+                self._connections.append(conn)
+        return conn
+
+    def call(self, name: str, *args: Any) -> Any:
+        conn = self._connection()
+        try:
+            conn.send((name, args))
+            ok, value = conn.recv()
+        except (OSError, EOFError) as exc:
+            self._local.conn = None
+            raise WorldGoneError(f"the simulated world process went away: {exc}") from exc
+        if ok:
+            return value
+        kind, message = value
+        raise ERRORS.get(kind, RuntimeError)(message)
+
+    def close(self) -> None:
+        with self._lock:
+            connections, self._connections = self._connections, []
+        for conn in connections:
+            conn.close()
+
+    # the calls the drivers and the web routes make ------------------------------------------
+
+    def info(self) -> dict[str, Any]:
+        result: dict[str, Any] = self.call("info")
+        return result
+
+    def now(self) -> float:
+        # The world process runs on the same monotonic clock (RealClock) as this one.
+        return time.monotonic()
+
+    def advance(self) -> None:
+        self.call("advance")
+
+    def frame_index_at(self, t_s: float) -> int:
+        return int(self.call("frame_index_at", t_s))
+
+    def frame_time(self, k: int) -> float:
+        return float(self.call("frame_time", k))
+
+    def frame_dropped(self, k: int) -> bool:
+        return bool(self.call("frame_dropped", k))
+
+    def camera_frozen(self) -> bool:
+        return bool(self.call("camera_frozen"))
+
+    def cached_frame(self, k: int) -> Frame | None:
+        frame: Frame | None = self.call("cached_frame", k)
+        return frame
+
+    def render_frame(self, k: int) -> Frame:
+        frame: Frame = self.call("render_frame", k)
+        return frame
+
+    def warm_renderer(self) -> None:
+        self.call("warm_renderer")
+
+    def set_finger_visible(self, visible: bool) -> None:
+        self.call("set_finger_visible", visible)
+
+    def sonar_sample_index_at(self, t_s: float) -> int:
+        return int(self.call("sonar_sample_index_at", t_s))
+
+    def sonar_sample_time(self, k: int) -> float:
+        return float(self.call("sonar_sample_time", k))
+
+    def sonar_reading(self, k: int) -> tuple[float | None, str]:
+        distance, status = self.call("sonar_reading", k)
+        return distance, status
+
+    def fsr_reading(self) -> FsrReading:
+        reading: FsrReading = self.call("fsr_reading")
+        return reading
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray, bool, float]:
+        q, qdot, torque_on, stamp = self.call("joint_state")
+        return q, qdot, bool(torque_on), float(stamp)
+
+    def command_velocity(self, qdot_rps: np.ndarray) -> None:
+        self.call("command_velocity", np.asarray(qdot_rps, dtype=float))
+
+    def set_goal_positions(self, q_rad: np.ndarray | list[float]) -> None:
+        self.call("set_goal_positions", np.asarray(q_rad, dtype=float))
+
+    def set_torque(self, on: bool) -> None:
+        self.call("set_torque", on)
+
+    def torque_on(self) -> bool:
+        return bool(self.call("torque_on"))
+
+    def emergency_stop(self) -> None:
+        self.call("emergency_stop")
+
+    def set_joints(self, q_rad: np.ndarray | list[float]) -> None:
+        self.call("set_joints", np.asarray(q_rad, dtype=float))
+
+    def true_joints(self) -> np.ndarray:
+        q: np.ndarray = self.call("true_joints")
+        return q
+
+    def true_force_n(self) -> float:
+        return float(self.call("true_force_n"))
+
+    def take_host_stall(self) -> float | None:
+        stall: float | None = self.call("take_host_stall")
+        return stall
+
+    def inject_fault(self, kind: str, duration_s: float | None = None) -> None:
+        self.call("inject_fault", kind, duration_s)
+
+    def clear_faults(self) -> None:
+        self.call("clear_faults")
+
+    def fault_active(self, kind: str) -> bool:
+        return bool(self.call("fault_active", kind))
+
+    def describe_faults(self, *kinds: str) -> str:
+        return str(self.call("describe_faults", *kinds))
+
+    def truth(self) -> dict[str, Any]:
+        truth: dict[str, Any] = self.call("truth")
+        return truth

@@ -1,0 +1,355 @@
+"""Press trials on the wall clock: ``wheelarm run`` in a CPU budget, the simulated world outside.
+
+Each trial starts a world process (``python -m wheelarm_sim.world_server``) on one core and the
+app, as a user starts it, on another, held to ``cpu_budget`` of that core by a cgroup. The arm
+is placed and its finger calibrated as in the lockstep benchmark (same seeds, same panels);
+then the button is touched over the web API exactly as the GUI does, and the simulator's truth
+judges the press.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import queue
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from wheelarm.bench.cpu_budget import CpuBudget
+from wheelarm.bench.task import _empty_record, _judge, _percentile, prepare_trial, summarise
+from wheelarm.config import Config
+
+WORLD_CORE, APP_CORE = 0, 1  # the app's core is the one its budget is a fraction of
+TOKEN = "realtime-bench"
+START_LIMIT_S = 120.0  # wall time for a process to start and say it is ready
+FRAME_LIMIT_S = 30.0  # ... and for the app's first frames with the button in them
+SETTLE_S = 1.0  # after the first frame, before the touch (the sensors fill)
+BUDGET_S = 90.0  # wall time from the touch before a trial counts as timed out
+POLL_S = 0.25  # the bench reads the status this often (a phone's GUI does about as much)
+EXIT_LIMIT_S = 10.0
+SERVING = re.compile(r"wheelarm: serving on port (\d+)")
+WORLD_READY = "world: serving at "
+FINAL_STATES = ("done", "aborted", "stopped", "fault")
+
+
+class _Process:
+    """A child process whose output lines are collected (and waited for)."""
+
+    def __init__(self, cmd: list[str], preexec: Callable[[], None] | None = None) -> None:
+        self.proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            preexec_fn=preexec,
+            env={k: v for k, v in os.environ.items() if k != "WHEELARM_TOKEN"},
+        )
+        self.lines: list[str] = []
+        self._new: queue.Queue[str | None] = queue.Queue()
+        assert self.proc.stdout is not None
+        threading.Thread(target=self._pump, args=(self.proc.stdout,), daemon=True).start()
+
+    def _pump(self, stream: IO[str]) -> None:
+        for line in stream:
+            self.lines.append(line)
+            self._new.put(line)
+        self._new.put(None)
+
+    def wait_for(self, pattern: re.Pattern[str], limit_s: float, what: str) -> re.Match[str]:
+        deadline = time.monotonic() + limit_s
+        while time.monotonic() < deadline:
+            try:
+                line = self._new.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            if line is None:
+                break
+            found = pattern.search(line)
+            if found:
+                return found
+        raise RuntimeError(f"{what} did not start: {''.join(self.lines[-15:]).strip()}")
+
+    def cpu_s(self) -> float:
+        """User + system CPU time of the process, all its threads (s)."""
+        fields = Path(f"/proc/{self.proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(EXIT_LIMIT_S)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+class _Api:
+    """The app's web API with the bench's pairing token."""
+
+    def __init__(self, port: int) -> None:
+        self.base = f"http://127.0.0.1:{port}"
+
+    def call(self, method: str, path: str, body: dict[str, Any] | None = None) -> Any:
+        req = urllib.request.Request(
+            self.base + path,
+            data=None if body is None else json.dumps(body).encode(),
+            method=method,
+            headers={"Authorization": f"Bearer {TOKEN}", "Content-Type": "application/json"},
+        )
+        try:
+            with urllib.request.urlopen(req, timeout=30) as resp:
+                return resp.status, json.loads(resp.read())
+        except urllib.error.HTTPError as exc:
+            return exc.code, json.loads(exc.read() or b"null")
+
+    def get(self, path: str) -> Any:
+        status, body = self.call("GET", path)
+        if status != 200:
+            raise RuntimeError(f"GET {path}: {status} {body}")
+        return body
+
+
+def _sets(overrides: Sequence[str]) -> list[str]:
+    return [arg for item in overrides for arg in ("--set", item)]
+
+
+def realtime_trial(
+    config: Config,
+    config_path: str,
+    overrides: Sequence[str],
+    seed: int,
+    cpu_budget: float | None,
+    calibrate_finger: bool = True,
+) -> dict[str, Any]:
+    """One trial on the wall clock; the per-trial record (the lockstep one plus timing)."""
+    started = time.perf_counter()
+    prepared = prepare_trial(config, seed, calibrate_finger)
+    budget = None
+    if cpu_budget is not None:
+        budget = CpuBudget.create(cpu_budget, APP_CORE, f"wheelarm-bench-{os.getpid()}")
+    with tempfile.TemporaryDirectory(prefix="wheelarm-world-") as tmp:
+        address = str(Path(tmp) / "world.sock")
+        common = [*overrides, f"sim.seed={seed}", "sim.clock=realtime"]
+        world = _Process(
+            [
+                sys.executable,
+                "-m",
+                "wheelarm_sim.world_server",
+                "--address",
+                address,
+                "--config",
+                config_path,
+                *_sets(common),
+            ],
+            preexec=(lambda: os.sched_setaffinity(0, {WORLD_CORE})) if budget else None,
+        )
+        app: _Process | None = None
+        try:
+            world.wait_for(re.compile(re.escape(WORLD_READY)), START_LIMIT_S, "the world")
+            _place(address, prepared.start.q)
+            finger = [round(float(v), 6) for v in prepared.finger_xyz_m]
+            app = _Process(
+                [
+                    sys.executable,
+                    "-m",
+                    "wheelarm.cli",
+                    "run",
+                    "--config",
+                    config_path,
+                    "--host",
+                    "127.0.0.1",
+                    "--port",
+                    "0",
+                    *_sets(
+                        [
+                            *common,
+                            f"sim.world={address}",
+                            f"web.token={TOKEN}",
+                            f"robot.mounts.finger.xyz={finger}",
+                        ]
+                    ),
+                ],
+                preexec=budget.enter if budget else None,
+            )
+            port = int(app.wait_for(SERVING, START_LIMIT_S, "wheelarm run").group(1))
+            record = _drive(_Api(port), app, budget, config, seed, prepared)
+        finally:
+            if app is not None:
+                app.stop()
+            world.stop()
+            if budget is not None:
+                budget.remove()
+    record["finger_correction_mm"] = prepared.correction_mm
+    record["wall_s"] = round(time.perf_counter() - started, 1)
+    return record
+
+
+def _place(address: str, q: np.ndarray) -> None:
+    """The arm where the trial starts, before the app sees it (as the user left it)."""
+    from wheelarm_sim.remote_world import RemoteWorld
+
+    world = RemoteWorld(address)
+    try:
+        world.set_joints(q)
+    finally:
+        world.close()
+
+
+def _first_view(api: _Api, targets: list[int]) -> tuple[dict[str, Any], list[int]]:
+    """The truth once the app shows frames with at least one of ``targets`` in them."""
+    deadline = time.monotonic() + FRAME_LIMIT_S
+    while time.monotonic() < deadline:
+        truth = api.get("/api/sim/truth")
+        status = api.get("/api/status")
+        visible = [i for i in targets if truth["buttons"][i]["pixel"] is not None]
+        if status["frame_seq"] is not None and status["powered"] and visible:
+            return truth, visible
+        time.sleep(POLL_S)
+    raise RuntimeError(f"no frame with the button in view within {FRAME_LIMIT_S:.0f} s")
+
+
+def _drive(
+    api: _Api,
+    app: _Process,
+    budget: CpuBudget | None,
+    config: Config,
+    seed: int,
+    prepared: Any,
+) -> dict[str, Any]:
+    _first_view(api, prepared.targets)
+    time.sleep(SETTLE_S)
+    truth, visible = _first_view(api, prepared.targets)
+    target = int(prepared.rng.choice(visible))
+    pixel = truth["buttons"][target]["pixel"]
+    record = _empty_record(seed, "refused", "")
+    record.update(
+        target=target,
+        touch_px=[round(float(pixel[0]), 1), round(float(pixel[1]), 1)],
+        start_distance_m=round(prepared.start.distance_m, 3),
+        start_tilt_deg=round(math.degrees(prepared.start.tilt_rad), 1),
+    )
+    cpu0_s, throttled0 = app.cpu_s(), budget.throttled_periods() if budget else 0
+    touched_s = time.monotonic()
+    code, body = api.call(
+        "POST", "/api/target", {"x": pixel[0], "y": pixel[1], "frame_seq": truth["frame_seq"]}
+    )
+    if code != 202:
+        record["reason"] = f"touch refused: {body}"
+        return record
+    fps: list[float] = []
+    latency: list[float] = []
+    rate: list[float] = []
+    status = api.get("/api/status")
+    while time.monotonic() - touched_s < BUDGET_S:
+        time.sleep(POLL_S)
+        status = api.get("/api/status")
+        vision, motion = status.get("vision") or {}, status.get("motion") or {}
+        if vision.get("fps") is not None:
+            fps.append(float(vision["fps"]))
+        if vision.get("latency_s") is not None:
+            latency.append(float(vision["latency_s"]))
+        if motion.get("rate_hz") is not None and math.isfinite(motion["rate_hz"]):
+            rate.append(float(motion["rate_hz"]))
+        if status["last_task"] is not None and status["state"] in FINAL_STATES:
+            break
+    elapsed_s = time.monotonic() - touched_s
+    timed_out = not (status["last_task"] is not None and status["state"] in FINAL_STATES)
+    if timed_out:
+        api.call("POST", "/api/stop", {})
+    truth = api.get("/api/sim/truth")
+    motion = status.get("motion") or {}
+    record.update(
+        vision_fps=_percentile(fps, 50),
+        vision_latency_s=_percentile(latency, 95),
+        control_rate_hz=round(float(np.mean(rate)), 2) if rate else None,
+        overruns=motion.get("overruns"),
+        watchdog_trips=truth.get("watchdog_trips"),
+        app_cpu=round((app.cpu_s() - cpu0_s) / elapsed_s, 3),
+        throttled_periods=(budget.throttled_periods() - throttled0) if budget else None,
+    )
+    last = _LastTask(status["last_task"]) if status["last_task"] else None
+    state = str(status["state"])
+    return _judge(record, config, truth, last, touched_s, timed_out, BUDGET_S, state)
+
+
+class _LastTask:
+    """The status's ``last_task`` as the judge reads a task outcome."""
+
+    def __init__(self, body: dict[str, Any]) -> None:
+        self.outcome = body["outcome"]
+        self.reason = body["reason"]
+        self.duration_s = float(body["duration_s"])
+        self.surface_error_m = body.get("surface_error_m")
+
+
+def run_realtime_bench(
+    config: Config,
+    config_path: str,
+    overrides: Sequence[str],
+    trials: int,
+    cpu_budget: float | None,
+    seed: int | None = None,
+    calibrate_finger: bool = True,
+) -> dict[str, Any]:
+    """``trials`` wall-clock trials one after another; the benchmark's JSON object."""
+    if trials < 1:
+        raise ValueError("trials must be at least 1")
+    first = config.sim.seed if seed is None else seed
+    budget = "no CPU budget" if cpu_budget is None else f"{cpu_budget:g} of one core"
+    print(f"task bench (real time, {budget}): {trials} trial(s)", file=sys.stderr)
+    records = []
+    for i in range(trials):
+        try:
+            record = realtime_trial(
+                config, config_path, overrides, first + i, cpu_budget, calibrate_finger
+            )
+        except Exception as exc:
+            record = _empty_record(first + i, "error", f"{type(exc).__name__}: {exc}")
+        records.append(record)
+        print(_line(i + 1, trials, record), file=sys.stderr, flush=True)
+    result = summarise(records)
+    per_trial = result.pop("per_trial")
+    rates = [r["control_rate_hz"] for r in records if r.get("control_rate_hz") is not None]
+    result.update(
+        cpu_budget=cpu_budget,
+        vision_fps=_percentile([r["vision_fps"] for r in records if r.get("vision_fps")], 50),
+        vision_latency_s=_percentile(
+            [r["vision_latency_s"] for r in records if r.get("vision_latency_s")], 95
+        ),
+        control_rate_hz={
+            "mean": round(float(np.mean(rates)), 2) if rates else None,
+            "min": round(min(rates), 2) if rates else None,
+        },
+        stalls={
+            "watchdog_trips": sum(r.get("watchdog_trips") or 0 for r in records),
+            "overruns": sum(r.get("overruns") or 0 for r in records),
+            "throttled_periods": sum(r.get("throttled_periods") or 0 for r in records),
+        },
+        app_cpu=_percentile([r["app_cpu"] for r in records if r.get("app_cpu")], 50),
+        per_trial=per_trial,
+    )
+    return result
+
+
+def _line(done: int, total: int, record: dict[str, Any]) -> str:
+    verdict = "ok  " if record["success"] else "FAIL"
+    return (
+        f"[{done}/{total}] {verdict} seed {record['seed']}: {record['outcome']}, "
+        f"{record.get('time_s')} s, {record.get('contact_error_mm')} mm, "
+        f"{record.get('peak_force_n')} N, vision {record.get('vision_fps')} frames/s, "
+        f"control {record.get('control_rate_hz')} Hz, app {record.get('app_cpu')} core"
+        + ("" if record["success"] else f" — {record['reason']}")
+    )
