@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-from wheelarm.task import SETTLED_M, STUCK_WINDOW, FrozenReading, SettleTimer
+from wheelarm.task import (
+    OBLIQUE_READINGS,
+    SETTLED_M,
+    STUCK_WINDOW,
+    FrozenReading,
+    SettleTimer,
+    TiltedMapCheck,
+)
 
 
 def test_a_loaded_reading_frozen_bit_for_bit_is_stuck() -> None:
@@ -24,3 +31,26 @@ def test_the_approach_counts_as_settled_after_a_second_inside_the_band() -> None
     assert not timer.update(2.4, 0.001, None)
     assert not timer.update(2.5, 0.001, 0.01)
     assert timer.update(3.5, 0.001, 0.01)
+
+
+def test_a_map_whose_panel_makes_every_echo_oblique_is_called_tilted() -> None:
+    verdicts: dict[str, int] = {"incidence": 5, "accepted": 1}
+    check = TiltedMapCheck(verdicts)
+    assert not check.update(map_good=False)
+    assert not check.update(map_good=True), "the count starts when the map turns good"
+    verdicts["incidence"] += OBLIQUE_READINGS - 1
+    assert not check.update(map_good=True)
+    verdicts["incidence"] += 1
+    verdicts["accepted"] += OBLIQUE_READINGS // 4 + 1  # over a quarter taken: it may be right
+    assert not check.update(map_good=True)
+    verdicts["accepted"] -= 2
+    assert check.update(map_good=True)
+    assert not check.update(map_good=True), "a new count after each verdict"
+
+
+def test_a_map_that_takes_the_sonar_readings_is_not_tilted() -> None:
+    verdicts: dict[str, int] = {}
+    check = TiltedMapCheck(verdicts)
+    check.update(map_good=True)
+    verdicts.update(incidence=OBLIQUE_READINGS * 2, accepted=OBLIQUE_READINGS)
+    assert not check.update(map_good=True)

@@ -28,10 +28,15 @@ class StrokeSonar:
         self._times_s.append(now_s)
         self._travels_m.append(travelled_m)
 
+    def can_place(self, stamp_s: float) -> bool:
+        """Whether the travel at ``stamp_s`` is known yet (a reading newer than the last
+        sample waits: placing it at that sample's travel would put the panel too near)."""
+        return bool(self._times_s) and stamp_s <= self._times_s[-1]
+
     def add(self, stamp_s: float, gap_m: float) -> None:
         """A reading's finger-to-panel gap, placed on the stroke by its time stamp."""
-        if not self._times_s:
-            return
+        if not self.can_place(stamp_s):
+            raise ValueError(f"the stroke's travel at {stamp_s:.3f} s is not known yet")
         # Readings from the hold before the first sample are at the start (travel 0 there).
         travel_m = float(np.interp(stamp_s, self._times_s, self._travels_m, left=0.0))
         self._surfaces_m.append(gap_m + travel_m)

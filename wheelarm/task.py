@@ -48,6 +48,8 @@ POLL_S = 0.02  # the task checks its conditions at the control rate's order of m
 MAPPING_FRAMES = 600  # frames the vision may look at while mapping (20 s at 30 frames/s)
 MAPPING_MAX_S = 90.0  # ... and the wall time that takes at most (s)
 SLOW_VISION_FPS = 8.0  # below this the computer, not the view, is why mapping failed
+OBLIQUE_READINGS = 32  # sonar readings (2 s) too oblique to a good map: its panel is tilted
+MAP_RESETS = 2  # ... and the mapping starts a new map at most this often
 SONAR_SILENT_S = 5.0  # mapping without a single usable sonar reading this long gives up (s)
 APPROACH_TIMEOUT_S = 25.0  # of time the approach was not held back by a slow vision (s)
 PACED_MAX_S = 90.0  # ... and of wall time at most (s)
@@ -141,6 +143,32 @@ class FrozenReading:
         self._recent.append(force)
         full = len(self._recent) == STUCK_WINDOW
         return full and self._recent[0] > 0 and len(set(self._recent)) == 1
+
+
+class TiltedMapCheck:
+    """True when, since the map turned good, the scale took almost none of the sonar's readings
+    and rejected ``OBLIQUE_READINGS`` as too oblique to the map's panel: the map is wrong."""
+
+    def __init__(self, verdicts: dict[str, int]) -> None:
+        self._verdicts = verdicts
+        self._since: dict[str, int] | None = None
+
+    def update(self, map_good: bool) -> bool:
+        if not map_good:
+            self._since = None
+            return False
+        if self._since is None:
+            self._since = dict(self._verdicts)
+            return False
+        oblique = self._count("incidence")
+        if oblique < OBLIQUE_READINGS or self._count("accepted") * 4 > oblique:
+            return False
+        self._since = None
+        return True
+
+    def _count(self, verdict: str) -> int:
+        assert self._since is not None
+        return self._verdicts.get(verdict, 0) - self._since.get(verdict, 0)
 
 
 class SettleTimer:
@@ -247,8 +275,16 @@ class PressTask:
         poses = self.io.vision.camera_pose
         first_pose = poses.version
         moves = list(EXPLORE_MOVES)
+        tilted = TiltedMapCheck(self.io.vision.stats.scale_verdicts)
+        resets = 0
         while not self._vision_ready():
             self._check_common(allow_lost=True)
+            if resets < MAP_RESETS and tilted.update(self._map_good()):
+                # A two-view start on a flat panel can pick the wrong one of its two planes:
+                # then the sonar's every echo looks oblique and the scale never converges.
+                resets += 1
+                log.warning("the map's panel is tilted against the sonar: starting a new map")
+                self.io.vision.reset_map()
             # The limit counts the frames the vision looked at, so a slow computer gets as
             # many views as a fast one (within a bound of wall time).
             frames = poses.version - first_pose
@@ -355,7 +391,8 @@ class PressTask:
             if status is None or status.mode != "guarded":
                 continue
             if status.touched_at_m is None and status.travelled_m is not None:
-                sonar_seen_s = self._place_sonar(sonar, sonar_seen_s, status.travelled_m)
+                sonar.note_travel(status.stamp_s, status.travelled_m)
+                sonar_seen_s = self._place_sonar(sonar, sonar_seen_s)
                 self._check_past_sonar_surface(sonar, status.travelled_m)
             if status.touched_at_m is not None and self._surface_error_m is None:
                 self._surface_error_m = status.touched_at_m - self.cfg.standoff_m
@@ -374,12 +411,13 @@ class PressTask:
             if status.move_done and not late_touch:
                 raise TaskAbort(await self._no_touch_reason(reach_m))
 
-    def _place_sonar(self, sonar: StrokeSonar, seen_s: float, travelled_m: float) -> float:
+    def _place_sonar(self, sonar: StrokeSonar, seen_s: float) -> float:
         """Feed the stroke's new sonar readings; returns the newest stamp taken."""
-        sonar.note_travel(self.io.clock.now(), travelled_m)
         if self.io.ranges is None:
             return seen_s
         for stamp_s, range_m in self.io.ranges.since(seen_s):
+            if not sonar.can_place(stamp_s):
+                break
             gap_m = self._gap_at_range(range_m)
             if gap_m is not None:
                 sonar.add(stamp_s, gap_m)
@@ -532,6 +570,9 @@ class PressTask:
             and status["scale"].get("converged")
             and self._target_fresh()
         )
+
+    def _map_good(self) -> bool:
+        return bool(self.io.vision.status()["map"]["quality"] == "good")
 
     def _sonar_silent(self) -> bool:
         """No usable sonar reading for ``SONAR_SILENT_S``: the scale cannot converge."""

@@ -780,6 +780,9 @@ class VisionPipeline:
                 "value": scale.value,
                 "samples": scale.samples,
                 "converged": scale.converged,
+                # What became of the sonar's readings (accepted, or why not): why a scale
+                # does not converge.
+                "verdicts": dict(self.stats.scale_verdicts),
             },
             "vision": self.pace().as_dict(),
         }
