@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from wheelarm.bench.cpu_budget import CpuBudget, CpuBudgetError
-from wheelarm.bench.realtime import APP_CORE, run_realtime_bench
+from wheelarm.bench.realtime import APP_CORE, app_cpu, run_realtime_bench
 from wheelarm.cli import main
 from wheelarm.config import load_config
 
@@ -43,6 +43,17 @@ def test_a_trial_on_the_wall_clock_presses_within_its_cpu_budget() -> None:
     assert trial["vision_fps"] > 0 and trial["vision_latency_s"] > 0
     assert trial["control_rate_hz"] > 0
     assert set(result["stalls"]) == {"watchdog_trips", "overruns", "throttled_periods"}
+
+
+def test_the_whole_app_cpu_is_measured_idle_and_tracking() -> None:
+    # No budget (no root needed): what `bench pipeline` adds as its "app" block.
+    config = load_config(CONFIG)
+    result = app_cpu(config, str(CONFIG), [])
+    assert result["trial"]["outcome"] == "done", result
+    # Measured from outside over all the app's threads; the world's rendering is elsewhere.
+    assert 0.0 < result["idle_cpu"] < result["tracking_cpu_per_video_s"] < 2.0
+    assert result["camera_fps"] == config.sim.camera_fps
+    assert result["vision_fps"] > 0
 
 
 @pytest.mark.parametrize(

@@ -302,8 +302,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         result = run_accuracy_bench(config, **kwargs)
     elif args.which == "pipeline":
         from wheelarm.bench.pipeline import run_pipeline_bench
+        from wheelarm.bench.realtime import app_cpu
 
         result = run_pipeline_bench(config, rounds=args.trials or 3)
+        # The stages alone say little about a given Pi: the whole app's CPU on the wall clock.
+        result["app"] = app_cpu(config, args.config, args.overrides)
     elif args.realtime:
         from wheelarm.bench.realtime import run_realtime_bench
 

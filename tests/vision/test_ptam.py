@@ -6,13 +6,14 @@ import functools
 import math
 import threading
 from collections.abc import Callable, Iterator
-from concurrent.futures import Executor, Future, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 import pytest
 
 from wheelarm.config import CameraModelConfig, VisionConfig, load_config
+from wheelarm.inline_executor import InlineExecutor
 from wheelarm.vision.ptam import Ptam, Quality, TrackResult
 from wheelarm.vision.ptam.lie import camera_centre, rotation_angle
 from wheelarm.vision.ptam.synthetic import PlanarScene, look_at_wall
@@ -21,18 +22,6 @@ CAMERA = CameraModelConfig()
 K = np.array([[CAMERA.fx, 0, CAMERA.cx], [0, CAMERA.fy, CAMERA.cy], [0, 0, 1.0]])
 HOME = np.array([0.25, 0.0, 0.28])
 INIT_FRAMES = 40
-
-
-class InlineExecutor(Executor):
-    """Runs mapping jobs inside ``submit``: deterministic runs for accuracy checks."""
-
-    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
-        future: Future[Any] = Future()
-        try:
-            future.set_result(fn(*args, **kwargs))
-        except BaseException as exc:
-            future.set_exception(exc)
-        return future
 
 
 class GatedExecutor(ThreadPoolExecutor):

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Callable
-from concurrent.futures import Executor, Future
-from typing import Any
 
 import cv2
 import numpy as np
@@ -17,23 +14,12 @@ from wheelarm_sim.world import SimWorld
 from wheelarm.clock import LockstepClock
 from wheelarm.config import Config, load_config
 from wheelarm.drivers import DriverContext, NoOptions
+from wheelarm.inline_executor import InlineExecutor
 from wheelarm.kinematics import ArmModel
 from wheelarm.vision.ptam import Ptam, Quality, TrackResult
 from wheelarm.vision.ptam.lie import camera_centre, rotation_angle
 
 FPS = 30.0
-
-
-class InlineExecutor(Executor):
-    """Mapping jobs run inside ``submit``: the run is a pure function of the seed."""
-
-    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
-        future: Future[Any] = Future()
-        try:
-            future.set_result(fn(*args, **kwargs))
-        except BaseException as exc:
-            future.set_exception(exc)
-        return future
 
 
 def sim_config(seed: int, *overrides: str) -> Config:

@@ -37,8 +37,10 @@ START_LIMIT_S = 120.0  # wall time for a process to start and say it is ready
 FRAME_LIMIT_S = 30.0  # ... and for the app's first frames with the button in them
 SETTLE_S = 1.0  # after the first frame, before the touch (the sensors fill)
 BUDGET_S = 90.0  # wall time from the touch before a trial counts as timed out
+IDLE_S = 20.0  # how long ``app_cpu`` leaves the app alone before the touch (s)
 POLL_S = 0.25  # the bench reads the status this often (a phone's GUI does about as much)
 EXIT_LIMIT_S = 10.0
+LOG_TAIL = 80  # lines of the app's log kept with a failed trial
 SERVING = re.compile(r"wheelarm: serving on port (\d+)")
 WORLD_READY = "world: serving at "
 FINAL_STATES = ("done", "aborted", "stopped", "fault")
@@ -133,8 +135,13 @@ def realtime_trial(
     seed: int,
     cpu_budget: float | None,
     calibrate_finger: bool = True,
+    idle_s: float = 0.0,
 ) -> dict[str, Any]:
-    """One trial on the wall clock; the per-trial record (the lockstep one plus timing)."""
+    """One trial on the wall clock; the per-trial record (the lockstep one plus timing).
+
+    With ``idle_s`` the app is first left alone that long (no target, no request) and its CPU
+    use then is the record's ``idle_cpu`` (cores).
+    """
     started = time.perf_counter()
     prepared = prepare_trial(config, seed, calibrate_finger)
     budget = None
@@ -185,7 +192,10 @@ def realtime_trial(
                 preexec=budget.enter if budget else None,
             )
             port = int(app.wait_for(SERVING, START_LIMIT_S, "wheelarm run").group(1))
-            record = _drive(_Api(port), app, budget, config, seed, prepared)
+            record = _drive(_Api(port), app, budget, config, seed, prepared, idle_s)
+            if not record["success"]:
+                # What the app logged is the first thing to read about a failed trial.
+                record["log_tail"] = [line.rstrip() for line in app.lines[-LOG_TAIL:]]
         finally:
             if app is not None:
                 app.stop()
@@ -228,14 +238,21 @@ def _drive(
     config: Config,
     seed: int,
     prepared: Any,
+    idle_s: float,
 ) -> dict[str, Any]:
     _first_view(api, prepared.targets)
     time.sleep(SETTLE_S)
+    idle_cpu = None
+    if idle_s > 0:
+        cpu0_s = app.cpu_s()
+        time.sleep(idle_s)
+        idle_cpu = round((app.cpu_s() - cpu0_s) / idle_s, 3)
     truth, visible = _first_view(api, prepared.targets)
     target = int(prepared.rng.choice(visible))
     pixel = truth["buttons"][target]["pixel"]
     record = _empty_record(seed, "refused", "")
     record.update(
+        idle_cpu=idle_cpu,
         target=target,
         touch_px=[round(float(pixel[0]), 1), round(float(pixel[1]), 1)],
         start_distance_m=round(prepared.start.distance_m, 3),
@@ -271,6 +288,8 @@ def _drive(
         api.call("POST", "/api/stop", {})
     truth = api.get("/api/sim/truth")
     motion = status.get("motion") or {}
+    record["scale_at_end"] = status.get("scale")
+    record["map_at_end"] = status.get("map")
     record.update(
         vision_fps=_percentile(fps, 50),
         vision_latency_s=_percentile(latency, 95),
@@ -342,6 +361,19 @@ def run_realtime_bench(
         per_trial=per_trial,
     )
     return result
+
+
+def app_cpu(config: Config, config_path: str, overrides: Sequence[str]) -> dict[str, Any]:
+    """The whole app's CPU (all threads, the simulated world excluded), idle and tracking."""
+    record = realtime_trial(config, config_path, overrides, config.sim.seed, None, idle_s=IDLE_S)
+    return {
+        "idle_cpu": record["idle_cpu"],
+        # From the touch to the task's end the vision tracks the button in every frame.
+        "tracking_cpu_per_video_s": record.get("app_cpu"),
+        "camera_fps": config.sim.camera_fps,
+        "vision_fps": record.get("vision_fps"),
+        "trial": {k: record.get(k) for k in ("seed", "outcome", "time_s", "reason")},
+    }
 
 
 def _line(done: int, total: int, record: dict[str, Any]) -> str:
