@@ -40,7 +40,7 @@ BUDGET_S = 90.0  # wall time from the touch before a trial counts as timed out
 IDLE_S = 20.0  # how long ``app_cpu`` leaves the app alone before the touch (s)
 POLL_S = 0.25  # the bench reads the status this often (a phone's GUI does about as much)
 EXIT_LIMIT_S = 10.0
-LOG_TAIL = 80  # lines of the app's log kept with a failed trial
+LOG_TAIL = 20  # lines of the app's log (requests left out) kept with a failed trial
 SERVING = re.compile(r"wheelarm: serving on port (\d+)")
 WORLD_READY = "world: serving at "
 FINAL_STATES = ("done", "aborted", "stopped", "fault")
@@ -195,7 +195,8 @@ def realtime_trial(
             record = _drive(_Api(port), app, budget, config, seed, prepared, idle_s)
             if not record["success"]:
                 # What the app logged is the first thing to read about a failed trial.
-                record["log_tail"] = [line.rstrip() for line in app.lines[-LOG_TAIL:]]
+                lines = [line.rstrip() for line in app.lines if "aiohttp.access" not in line]
+                record["log_tail"] = lines[-LOG_TAIL:]
         finally:
             if app is not None:
                 app.stop()
