@@ -2,29 +2,22 @@
 
 from __future__ import annotations
 
-import json
-import os
-import queue
-import re
 import signal
 import subprocess
 import sys
-import threading
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from wheelarm.bench.realtime import SERVING, ApiClient, ChildProcess
 from wheelarm.config import load_config
 
 REPO = Path(__file__).resolve().parents[1]
 CAMERA = load_config(REPO / "config.yaml").camera_model
 TOKEN = "integration-test-token"
-SERVING = re.compile(r"wheelarm: serving on port (\d+)")
 START_LIMIT_S = 120.0  # wall time for the app to import, start its drivers and listen
 FIRST_FRAME_LIMIT_S = 60.0  # wall time until the simulator has rendered a frame with buttons
 # Wall time for the whole press. Simulated time runs as fast as the CPU allows (lockstep), so
@@ -43,54 +36,21 @@ class RunningApp:
         cmd = [sys.executable, "-m", "wheelarm.cli", "run", "--host", "127.0.0.1", "--port", "0"]
         for item in [f"web.token={TOKEN}", *overrides]:
             cmd += ["--set", item]
-        env = {k: v for k, v in os.environ.items() if k != "WHEELARM_TOKEN"}
-        self.proc = subprocess.Popen(
-            cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
-        )
-        self.lines: list[str] = []
-        self._new: queue.Queue[str | None] = queue.Queue()
-        threading.Thread(target=self._pump, daemon=True).start()
-        self.port = self._wait_for_port()
-
-    def _pump(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line)
-            self._new.put(line)
-        self._new.put(None)
-
-    def _wait_for_port(self) -> int:
-        deadline = time.monotonic() + START_LIMIT_S
-        while time.monotonic() < deadline:
-            try:
-                line = self._new.get(timeout=0.5)
-            except queue.Empty:
-                continue
-            if line is None:
-                break
-            found = SERVING.search(line)
-            if found:
-                return int(found.group(1))
-        self.kill()
-        pytest.fail(f"wheelarm run did not report its port:\n{self.tail()}")
+        child = ChildProcess(cmd, cwd=REPO)
+        self.proc = child.proc
+        self.lines = child.lines
+        try:
+            self.port = int(child.wait_for(SERVING, START_LIMIT_S, "wheelarm run").group(1))
+        except RuntimeError as exc:
+            self.kill()
+            pytest.fail(f"wheelarm run did not report its port: {exc}")
 
     def tail(self, n: int = 40) -> str:
         return "".join(self.lines[-n:])
 
     def call(self, method: str, path: str, body: dict[str, Any] | None = None) -> Any:
         """(HTTP status, JSON body) of one request with the bearer token."""
-        data = None if body is None else json.dumps(body).encode()
-        req = urllib.request.Request(
-            f"http://127.0.0.1:{self.port}{path}",
-            data=data,
-            method=method,
-            headers={"Authorization": f"Bearer {TOKEN}", "Content-Type": "application/json"},
-        )
-        try:
-            with urllib.request.urlopen(req, timeout=30) as resp:
-                return resp.status, json.loads(resp.read())
-        except urllib.error.HTTPError as exc:
-            return exc.code, json.loads(exc.read() or b"null")
+        return ApiClient(self.port, TOKEN).call(method, path, body)
 
     def get(self, path: str) -> Any:
         status, body = self.call("GET", path)

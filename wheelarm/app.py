@@ -448,8 +448,8 @@ class App:
         if not self._started:
             return {
                 "target": {"pixel": None, "camera_m": None, "tracking": False},
-                "map": {"quality": "uninitialized", "keyframes": 0, "points": 0},
-                "scale": {"value": None, "samples": 0, "converged": False},
+                "map": {"quality": "uninitialized", "keyframes": 0, "points": 0, "init": None},
+                "scale": {"value": None, "samples": 0, "converged": False, "verdicts": {}},
                 "vision": {"fps": None, "latency_s": None},
             }
         return self.vision.status()

@@ -46,16 +46,23 @@ WORLD_READY = "world: serving at "
 FINAL_STATES = ("done", "aborted", "stopped", "fault")
 
 
-class _Process:
+class ChildProcess:
     """A child process whose output lines are collected (and waited for)."""
 
-    def __init__(self, cmd: list[str], preexec: Callable[[], None] | None = None) -> None:
+    def __init__(
+        self,
+        cmd: list[str],
+        preexec: Callable[[], None] | None = None,
+        cwd: str | Path | None = None,
+    ) -> None:
         self.proc = subprocess.Popen(
             cmd,
+            cwd=cwd,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
             preexec_fn=preexec,
+            # The token comes from the command line, never from the caller's environment.
             env={k: v for k, v in os.environ.items() if k != "WHEELARM_TOKEN"},
         )
         self.lines: list[str] = []
@@ -98,21 +105,23 @@ class _Process:
                 self.proc.wait()
 
 
-class _Api:
-    """The app's web API with the bench's pairing token."""
+class ApiClient:
+    """The app's web API with a pairing token: (HTTP status, JSON body) per request."""
 
-    def __init__(self, port: int) -> None:
+    def __init__(self, port: int, token: str = TOKEN, timeout_s: float = 30.0) -> None:
         self.base = f"http://127.0.0.1:{port}"
+        self.token = token
+        self.timeout_s = timeout_s
 
     def call(self, method: str, path: str, body: dict[str, Any] | None = None) -> Any:
         req = urllib.request.Request(
             self.base + path,
             data=None if body is None else json.dumps(body).encode(),
             method=method,
-            headers={"Authorization": f"Bearer {TOKEN}", "Content-Type": "application/json"},
+            headers={"Authorization": f"Bearer {self.token}", "Content-Type": "application/json"},
         )
         try:
-            with urllib.request.urlopen(req, timeout=30) as resp:
+            with urllib.request.urlopen(req, timeout=self.timeout_s) as resp:
                 return resp.status, json.loads(resp.read())
         except urllib.error.HTTPError as exc:
             return exc.code, json.loads(exc.read() or b"null")
@@ -150,7 +159,7 @@ def realtime_trial(
     with tempfile.TemporaryDirectory(prefix="wheelarm-world-") as tmp:
         address = str(Path(tmp) / "world.sock")
         common = [*overrides, f"sim.seed={seed}", "sim.clock=realtime"]
-        world = _Process(
+        world = ChildProcess(
             [
                 sys.executable,
                 "-m",
@@ -163,12 +172,12 @@ def realtime_trial(
             ],
             preexec=(lambda: os.sched_setaffinity(0, {WORLD_CORE})) if budget else None,
         )
-        app: _Process | None = None
+        app: ChildProcess | None = None
         try:
             world.wait_for(re.compile(re.escape(WORLD_READY)), START_LIMIT_S, "the world")
             _place(address, prepared.start.q)
             finger = [round(float(v), 6) for v in prepared.finger_xyz_m]
-            app = _Process(
+            app = ChildProcess(
                 [
                     sys.executable,
                     "-m",
@@ -192,7 +201,7 @@ def realtime_trial(
                 preexec=budget.enter if budget else None,
             )
             port = int(app.wait_for(SERVING, START_LIMIT_S, "wheelarm run").group(1))
-            record = _drive(_Api(port), app, budget, config, seed, prepared, idle_s)
+            record = _drive(ApiClient(port), app, budget, config, seed, prepared, idle_s)
             if not record["success"]:
                 # What the app logged is the first thing to read about a failed trial.
                 lines = [line.rstrip() for line in app.lines if "aiohttp.access" not in line]
@@ -219,7 +228,7 @@ def _place(address: str, q: np.ndarray) -> None:
         world.close()
 
 
-def _first_view(api: _Api, targets: list[int]) -> tuple[dict[str, Any], list[int]]:
+def _first_view(api: ApiClient, targets: list[int]) -> tuple[dict[str, Any], list[int]]:
     """The truth once the app shows frames with at least one of ``targets`` in them."""
     deadline = time.monotonic() + FRAME_LIMIT_S
     while time.monotonic() < deadline:
@@ -233,8 +242,8 @@ def _first_view(api: _Api, targets: list[int]) -> tuple[dict[str, Any], list[int
 
 
 def _drive(
-    api: _Api,
-    app: _Process,
+    api: ApiClient,
+    app: ChildProcess,
     budget: CpuBudget | None,
     config: Config,
     seed: int,

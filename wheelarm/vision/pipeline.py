@@ -775,6 +775,8 @@ class VisionPipeline:
                 "quality": "uninitialized" if pose is None else pose.quality,
                 "keyframes": 0 if pose is None else pose.keyframes,
                 "points": 0 if pose is None else pose.points,
+                # Before the first map: why there is none yet (the two-view start's last word).
+                "init": self.ptam.init_message if pose is None or pose.keyframes == 0 else None,
             },
             "scale": {
                 "value": scale.value,

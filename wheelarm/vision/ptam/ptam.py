@@ -377,6 +377,11 @@ class Ptam:
         return 0 if snap is None else snap.n_points
 
     @property
+    def init_message(self) -> str:
+        """Where the map's initialisation stands (or why its last attempt failed)."""
+        return self._initializer.status.message
+
+    @property
     def units_per_m(self) -> float | None:
         """Map units per metre estimated from the arm's kinematics (None if unknown)."""
         snap = self._store.current()
