@@ -266,3 +266,17 @@ def test_accuracy_bench_reports_the_paper_table_and_baselines() -> None:
     for key in ("min_error_m", "max_error_m", "std_m", "mae_m", "r2"):
         assert key in result and key in result["sonar_only"] and key in result["unscaled"]
     assert result["mae_m"] < 0.004
+
+
+async def test_a_touch_measures_ptam_rate_afresh_after_the_idle_trickle(rig: Rig) -> None:
+    world, pipeline, clock = rig.world, rig.pipeline, rig.clock
+    await clock.advance(3.0)  # a still arm, no target: PTAM looks at a frame a second
+    idle_fps = pipeline.pose_rate.fps(clock.now())
+    assert idle_fps is not None and idle_fps < 2.0
+    pixel = next(b["pixel"] for b in world.truth()["buttons"] if b["pixel"] is not None)  # type: ignore[attr-defined]
+    await pipeline.select(tuple(pixel), rig.frames.latest().seq)  # type: ignore[union-attr]
+    # The mapping's motion follows this rate: the idle one must not make it crawl.
+    assert pipeline.pose_rate.fps(clock.now()) is None
+    await clock.advance(1.0)
+    busy_fps = pipeline.pose_rate.fps(clock.now())
+    assert busy_fps is not None and busy_fps > 20.0

@@ -733,6 +733,9 @@ class VisionPipeline:
         self._target_map = None
         self._selection = _Selection(frame.seq, snapped, (x, y))
         self._last_track = TargetPixel(frame.seq, frame.stamp_s, self.tracker.last or _lost())
+        # Idle, PTAM looked at a frame a second; that rate says nothing about the computer, and
+        # the mapping's motion follows PTAM's rate: measure it afresh from now on.
+        self.pose_rate.reset()
         return snapped
 
     def clear_target(self) -> None:
