@@ -70,9 +70,8 @@ SENSOR_PAST_SURFACE_M = 0.001
 SLOW_BEFORE_SURFACE_M = 0.002  # the stroke goes on at task.push_speed_mps from here on (m)
 SENSOR_SILENT = "the finger sensor did not respond: check the sensor and its cable"
 # During the stroke the sonar's own surface (median of at least this many readings) bounds the
-# search too: no touch this far past it ends the stroke. Its readings scatter 3 mm each and it
-# may see the plate behind a proud cap, so the margin is wide; the vision's search usually ends
-# first.
+# search too: no touch this far past it ends the stroke. The margin is narrow because the sonar
+# may hear the plate behind a proud cap, which puts its surface deeper than the button's.
 STROKE_SONAR_READINGS = 5
 STROKE_SONAR_SEARCH_M = 0.001
 # PBVS near its goal but never inside the fine thresholds (target jitter, a stiff joint): held
@@ -572,7 +571,8 @@ class PressTask:
         )
 
     def _map_good(self) -> bool:
-        return bool(self.io.vision.status()["map"]["quality"] == "good")
+        pose = self.io.vision.camera_pose.latest()
+        return pose is not None and pose.quality == "good"
 
     def _sonar_silent(self) -> bool:
         """No usable sonar reading for ``SONAR_SILENT_S``: the scale cannot converge."""

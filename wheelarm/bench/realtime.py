@@ -27,8 +27,16 @@ from typing import IO, Any
 
 import numpy as np
 
+from wheelarm.app import TaskOutcome
 from wheelarm.bench.cpu_budget import CpuBudget
-from wheelarm.bench.task import _empty_record, _judge, _percentile, prepare_trial, summarise
+from wheelarm.bench.task import (
+    PreparedTrial,
+    _empty_record,
+    _judge,
+    _percentile,
+    prepare_trial,
+    summarise,
+)
 from wheelarm.config import Config
 
 WORLD_CORE, APP_CORE = 0, 1  # the app's core is the one its budget is a fraction of
@@ -247,7 +255,7 @@ def _drive(
     budget: CpuBudget | None,
     config: Config,
     seed: int,
-    prepared: Any,
+    prepared: PreparedTrial,
     idle_s: float,
 ) -> dict[str, Any]:
     _first_view(api, prepared.targets)
@@ -290,10 +298,10 @@ def _drive(
             latency.append(float(vision["latency_s"]))
         if motion.get("rate_hz") is not None and math.isfinite(motion["rate_hz"]):
             rate.append(float(motion["rate_hz"]))
-        if status["last_task"] is not None and status["state"] in FINAL_STATES:
+        if _ended(status):
             break
     elapsed_s = time.monotonic() - touched_s
-    timed_out = not (status["last_task"] is not None and status["state"] in FINAL_STATES)
+    timed_out = not _ended(status)
     if timed_out:
         api.call("POST", "/api/stop", {})
     truth = api.get("/api/sim/truth")
@@ -309,19 +317,13 @@ def _drive(
         app_cpu=round((app.cpu_s() - cpu0_s) / elapsed_s, 3),
         throttled_periods=(budget.throttled_periods() - throttled0) if budget else None,
     )
-    last = _LastTask(status["last_task"]) if status["last_task"] else None
+    last = TaskOutcome(**status["last_task"]) if status["last_task"] else None
     state = str(status["state"])
     return _judge(record, config, truth, last, touched_s, timed_out, BUDGET_S, state)
 
 
-class _LastTask:
-    """The status's ``last_task`` as the judge reads a task outcome."""
-
-    def __init__(self, body: dict[str, Any]) -> None:
-        self.outcome = body["outcome"]
-        self.reason = body["reason"]
-        self.duration_s = float(body["duration_s"])
-        self.surface_error_m = body.get("surface_error_m")
+def _ended(status: dict[str, Any]) -> bool:
+    return status["last_task"] is not None and status["state"] in FINAL_STATES
 
 
 def run_realtime_bench(

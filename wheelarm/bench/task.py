@@ -299,17 +299,7 @@ async def _trial(
     app.context.shared[SHARED_KEY] = world
     await app.start()
     try:
-        record = await _drive(
-            app,
-            clock,
-            world,
-            config,
-            seed,
-            prepared.start,
-            prepared.targets,
-            prepared.rng,
-            budget_s,
-        )
+        record = await _drive(app, prepared, seed, budget_s)
     finally:
         await app.stop()
     record["finger_correction_mm"] = prepared.correction_mm
@@ -362,17 +352,9 @@ def _place_arm(
     raise StartPoseError("no start pose shows a reachable button")
 
 
-async def _drive(
-    app: Any,
-    clock: LockstepClock,
-    world: Any,
-    config: Config,
-    seed: int,
-    start: StartPose,
-    targets: list[int],
-    rng: np.random.Generator,
-    budget_s: float,
-) -> dict[str, Any]:
+async def _drive(app: Any, prepared: PreparedTrial, seed: int, budget_s: float) -> dict[str, Any]:
+    clock, world, config, start = prepared.clock, prepared.world, prepared.config, prepared.start
+    targets, rng = prepared.targets, prepared.rng
     await clock.advance(SETTLE_S)
     truth = world.truth()
     # The touch is on the newest frame, as the phone shows it.

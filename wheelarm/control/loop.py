@@ -377,11 +377,11 @@ class ControlLoop:
         ``task.press_speed_mps``, ``distance_m`` to ``task.contact_search_m`` past the standoff.
         When ``touched()`` first turns true the move ends ``after_touch_m`` past that point
         (at ``after_touch_speed_mps`` from there, or from ``slow_from_m`` of travel on if that
-        comes first) instead: the search distance bounds
-        where the surface may be, and a surface found late still gets the travel a press
-        needs. With ``follow_target`` the line is re-aimed
-        sideways through each fresh target on ``targets`` until the first touch, so the
-        arm's own kinematic errors over the stroke do not move the finger off the button.
+        comes first) instead: the search distance bounds where the surface may be, and a
+        surface found late still gets the travel a press needs. With ``follow_target`` the
+        line is re-aimed sideways through each fresh target on ``targets`` until the first
+        touch, so the arm's own kinematic errors over the stroke do not move the finger off
+        the button.
         Only a move with ``pushes`` may go further into a sensed contact (the press stroke);
         the force limit holds for it too.
         """
