@@ -44,6 +44,7 @@ class Gui {
     this.status = null;
     this.statusAtMs = 0;
     this.clientId = null;
+    this.clientKey = null; // names this page on REST requests, so they count as its own
     this.controllerId = null;
     this.controller = null; // null: not told yet
     this.preview = null; // {phase: "asking"|"shown"|"starting", x, y, tap, seq, snapped, answered}
@@ -94,6 +95,7 @@ class Gui {
       case "hello":
       case "control":
         this.clientId = msg.client_id ?? this.clientId;
+        this.clientKey = msg.client_key ?? this.clientKey;
         this.controllerId = msg.controller_id ?? null;
         this.controller = Boolean(msg.controller);
         if (msg.width && msg.height) this.view.setFrameSize(msg.width, msg.height);
@@ -166,7 +168,9 @@ class Gui {
   }
 
   authHeaders() {
-    return { Authorization: `Bearer ${this.token}`, "Content-Type": "application/json" };
+    const headers = { Authorization: `Bearer ${this.token}`, "Content-Type": "application/json" };
+    if (this.clientKey) headers["X-Wheelarm-Client"] = this.clientKey;
+    return headers;
   }
 
   /** POST to the REST API (STOP's second path, and the fallback when the socket is down). */

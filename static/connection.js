@@ -8,7 +8,7 @@ const BACKOFF_MAX_MS = 8000;
 export class Connection {
   /**
    * @param {object} opts
-   * @param {string} opts.token pairing token, sent as ?token= (browsers cannot set WS headers)
+   * @param {string} opts.token pairing token, offered as a subprotocol (a URL would be logged)
    * @param {(msg: object) => void} opts.onMessage every JSON message from the server
    * @param {(seq: number, jpeg: ArrayBuffer) => void} opts.onFrame every binary frame
    * @param {(state: string, info: object) => void} opts.onState open/connecting/closed changes
@@ -36,14 +36,22 @@ export class Connection {
 
   url() {
     const scheme = window.location.protocol === "https:" ? "wss:" : "ws:";
-    return `${scheme}//${window.location.host}/ws?token=${encodeURIComponent(this.token)}`;
+    return `${scheme}//${window.location.host}/ws`;
+  }
+
+  /** Browsers cannot set a WebSocket's headers: the token rides as a second subprotocol. */
+  protocols() {
+    const bytes = new TextEncoder().encode(this.token);
+    const base64 = btoa(String.fromCharCode(...bytes));
+    const base64url = base64.replaceAll("+", "-").replaceAll("/", "_").replace(/=+$/, "");
+    return ["wheelarm", `wheelarm.bearer.${base64url}`];
   }
 
   connect() {
     if (this.stopped) return;
     clearTimeout(this.retryTimer);
     this.onState("connecting", { attempt: this.attempt });
-    const ws = new WebSocket(this.url());
+    const ws = new WebSocket(this.url(), this.protocols());
     ws.binaryType = "arraybuffer";
     let opened = false;
     ws.onopen = () => {

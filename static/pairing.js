@@ -1,4 +1,5 @@
-// Pairing token: taken once from ?token= in the printed link, then kept in localStorage.
+// Pairing token: taken once from #token= in the printed link (a fragment never reaches a server
+// or its logs; ?token= is accepted too), then kept in localStorage.
 
 const STORAGE_KEY = "wheelarm.token";
 
@@ -10,16 +11,22 @@ function safeStorage() {
   }
 }
 
+/** The token in a link's fragment (#token=…) or query (?token=…), else null. */
+function tokenInUrl(url) {
+  const fragment = new URLSearchParams(url.hash.replace(/^#/, ""));
+  return fragment.get("token") || url.searchParams.get("token");
+}
+
 /** Token from the address bar (stored, then removed from the URL) or from storage. */
 export function takeToken() {
   const url = new URL(window.location.href);
-  const fromUrl = url.searchParams.get("token");
+  const fromUrl = tokenInUrl(url);
   const storage = safeStorage();
   if (fromUrl) {
     storage?.setItem(STORAGE_KEY, fromUrl);
     url.searchParams.delete("token");
     // The token must not stay visible (shoulder surfing, screenshots, shared links).
-    window.history.replaceState(null, "", url.pathname + url.search + url.hash);
+    window.history.replaceState(null, "", url.pathname + url.search);
     return fromUrl;
   }
   return storage?.getItem(STORAGE_KEY) || null;
@@ -35,7 +42,7 @@ export function tokenFromText(text) {
   const trimmed = text.trim();
   if (!trimmed) return null;
   try {
-    const token = new URL(trimmed).searchParams.get("token");
+    const token = tokenInUrl(new URL(trimmed));
     if (token) return token;
   } catch {
     // not a URL: maybe the bare token

@@ -130,7 +130,14 @@ class App:
     # lifecycle -----------------------------------------------------------------------------
 
     async def start(self) -> None:
-        """Start the drivers (arm last) and then every stage."""
+        """Start the drivers (arm last) and then every stage; on a failure, stop what started."""
+        try:
+            await self._start()
+        except BaseException:
+            await self.stop()
+            raise
+
+    async def _start(self) -> None:
         if self._drive_clock and isinstance(self.clock, LockstepClock):
             self._clock_task = asyncio.create_task(self.clock.run_forever(), name="lockstep")
         self.camera = await self._start_driver("camera")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import errno
 import gc
 import json
 import logging
@@ -178,17 +179,36 @@ def _load(args: argparse.Namespace) -> Config:
     return load_config(args.config, args.overrides)
 
 
-def _lan_urls(host: str, port: int, token: str) -> list[str]:
+def _lan_urls(host: str, port: int, token: str | None) -> list[str]:
+    """The links to print: with the token in the fragment (browsers never send it), or without."""
     if host not in ("0.0.0.0", "::", ""):
-        return [f"http://{host}:{port}/?token={token}"]
-    names = {"127.0.0.1"}
+        names = {host}
+    else:
+        names = {"127.0.0.1", f"{socket.gethostname()}.local"}
+        try:
+            for info in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET):
+                names.add(str(info[4][0]))
+        except OSError:
+            pass
+    suffix = f"#token={token}" if token else ""
+    return [f"http://{name}:{port}/{suffix}" for name in sorted(names)]
+
+
+def _listen(host: str, port: int) -> socket.socket:
+    """The server's socket, bound before any driver starts: a busy port must touch no device."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
     try:
-        for info in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET):
-            names.add(str(info[4][0]))
-    except OSError:
-        pass
-    names.add(f"{socket.gethostname()}.local")
-    return [f"http://{name}:{port}/?token={token}" for name in sorted(names)]
+        return socket.create_server((host, port), family=family, backlog=128)
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise StartupError(
+                f"port {port} is in use — is wheelarm already running? Use --port to pick another"
+            ) from None
+        raise StartupError(f"cannot listen on {host or '*'}:{port}: {exc.strerror}") from None
+
+
+class StartupError(WheelarmError):
+    """``wheelarm run`` cannot start; nothing was opened (exit status 2)."""
 
 
 async def _serve(config: Config, host: str, port: int) -> int:
@@ -196,9 +216,11 @@ async def _serve(config: Config, host: str, port: int) -> int:
 
     from wheelarm.app import App
     from wheelarm.priority import raise_control_path, worker_pool
+    from wheelarm.web.access_log import AccessLogger, redact_logs
     from wheelarm.web.server import create_web_app
     from wheelarm.web.terminal_qr import render_qr
 
+    sock = _listen(host, port)
     # Before any worker thread exists: they inherit this thread's priority and lower their own.
     logging.getLogger(__name__).info("%s", raise_control_path())
     asyncio.get_running_loop().set_default_executor(worker_pool(name="worker"))
@@ -209,19 +231,35 @@ async def _serve(config: Config, host: str, port: int) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     app = App(config)
+    redact_logs(app.token)
     web_app = create_web_app(app)
-    runner = web.AppRunner(web_app, handle_signals=False, shutdown_timeout=SHUTDOWN_GRACE_S)
-    await runner.setup()
-    site = web.TCPSite(runner, host, port)
+    runner = web.AppRunner(
+        web_app,
+        handle_signals=False,
+        shutdown_timeout=SHUTDOWN_GRACE_S,
+        access_log_class=AccessLogger,
+    )
+    try:
+        await runner.setup()  # starts the app: drivers, then stages
+    except BaseException:
+        sock.close()
+        raise
+    site = web.SockSite(runner, sock)
     await site.start()
-    bound = next((addr[1] for addr in runner.addresses if isinstance(addr, tuple)), port)
-    urls = _lan_urls(host, bound, app.token)
-    print(f"wheelarm: serving on port {bound}; open on the phone:", flush=True)
+    # A token the user chose (environment, config) is not printed where logs may keep it; a
+    # random one is, since this is the only place to learn it.
+    chosen = bool(os.environ.get("WHEELARM_TOKEN") or config.web.token)
+    shown = None if chosen and not sys.stdout.isatty() else app.token
+    urls = _lan_urls(host, sock.getsockname()[1], shown)
+    print(f"wheelarm: serving on port {sock.getsockname()[1]}; open on the phone:", flush=True)
     for url in urls:
         print(f"  {url}", flush=True)
-    qr = await asyncio.to_thread(render_qr, urls[-1])
-    if qr:
-        print(qr, flush=True)
+    if shown is None:
+        print("  (pair with the token you set: WHEELARM_TOKEN or web.token)", flush=True)
+    else:
+        qr = await asyncio.to_thread(render_qr, urls[-1])
+        if qr:
+            print(qr, flush=True)
     await stop.wait()
     print("wheelarm: stopping (arm halted)", flush=True)
     app.halt("signal received")
@@ -236,7 +274,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     config = _load(args)
     host = args.host if args.host is not None else config.web.host
     port = args.port if args.port is not None else config.web.port
-    code = asyncio.run(_serve(config, host, port))
+    try:
+        code = asyncio.run(_serve(config, host, port))
+    except StartupError as exc:
+        print(f"wheelarm: {exc}", file=sys.stderr)
+        return 2
     # Arm halted, drivers stopped, no thread left: all that remains is the interpreter's
     # shutdown, whose full garbage-collection passes over the heap made SIGTERM-to-exit take
     # 0.2-0.9 s here and up to 2.3 s on a busy host. Frozen objects are skipped by those passes

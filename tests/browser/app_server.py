@@ -100,12 +100,20 @@ class AppServer:
     # REST ----------------------------------------------------------------------------------
 
     def request(
-        self, method: str, path: str, body: Any = None, token: str | None = "default"
+        self,
+        method: str,
+        path: str,
+        body: Any = None,
+        token: str | None = "default",
+        client_key: str | None = None,
     ) -> tuple[int, Any]:
+        """One request; ``client_key`` (a phone's hello) makes it count as that phone's."""
         headers = {"Content-Type": "application/json"}
         use = self.token if token == "default" else token
         if use is not None:
             headers["Authorization"] = f"Bearer {use}"
+        if client_key is not None:
+            headers["X-Wheelarm-Client"] = client_key
         data = None if body is None else json.dumps(body).encode()
         req = urllib.request.Request(self.url + path, data=data, headers=headers, method=method)
         try:
@@ -125,8 +133,10 @@ class AppServer:
         assert status == 200, f"GET {path}: {status} {body}"
         return body
 
-    def post(self, path: str, body: Any = None) -> tuple[int, Any]:
-        return self.request("POST", path, body if body is not None else {})
+    def post(
+        self, path: str, body: Any = None, client_key: str | None = None
+    ) -> tuple[int, Any]:
+        return self.request("POST", path, body if body is not None else {}, client_key=client_key)
 
     def truth(self) -> dict[str, Any]:
         return self.get("/api/sim/truth")

@@ -19,6 +19,8 @@ import cv2
 import numpy as np
 from aiohttp import WSMsgType, web
 
+from wheelarm.web.auth import WS_PROTOCOL, request_token
+
 STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 FRAME_HEADER = struct.Struct("<II")
 
@@ -139,11 +141,9 @@ class ProtocolDouble:
 
     @web.middleware
     async def _auth(self, request: web.Request, handler: Any) -> web.StreamResponse:
-        if request.path.startswith(("/api/", "/ws", "/stream.mjpg")):
-            header = request.headers.get("Authorization", "")
-            given = header.removeprefix("Bearer ") if header else request.query.get("token")
-            if given != self.token:
-                return web.json_response({"error": "pairing token missing or wrong"}, status=401)
+        protected = request.path.startswith(("/api/", "/ws", "/stream.mjpg"))
+        if protected and request_token(request) != self.token:
+            return web.json_response({"error": "pairing token missing or wrong"}, status=401)
         return await handler(request)
 
     async def _index(self, request: web.Request) -> web.StreamResponse:
@@ -201,7 +201,7 @@ class ProtocolDouble:
     # WebSocket -----------------------------------------------------------------------------
 
     async def _ws(self, request: web.Request) -> web.StreamResponse:
-        ws = web.WebSocketResponse(heartbeat=5.0)
+        ws = web.WebSocketResponse(heartbeat=5.0, protocols=(WS_PROTOCOL,))
         await ws.prepare(request)
         s = self.s
         cid = s.next_id

@@ -64,8 +64,9 @@ def shoot(browser: Any, app: AppServer, name: str, viewport: dict[str, int], act
     phone.page.screenshot(path=str(path))
     if action == "task":
         app.post("/api/stop")
-        app.post("/api/power", {"on": True})
     context.close()
+    if action == "task":
+        app.post("/api/power", {"on": True})  # the phone is gone: a script may switch again
     return path
 
 

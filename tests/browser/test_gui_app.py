@@ -337,7 +337,10 @@ def test_second_phone_is_view_only_until_it_takes_over(
 def test_power_button_follows_the_arm(new_phone: Callable[..., Phone], ready: AppServer) -> None:
     phone = open_phone(new_phone, ready)
     phone.wait_attr("power", "data-powered", "true")
-    ready.post("/api/power", {"on": False})  # switched off elsewhere: the button must follow
+    # Switched off by a script speaking for this phone: the button must follow the arm.
+    key = phone.received_of("hello")[-1]["client_key"]
+    assert ready.post("/api/power", {"on": False})[0] == 403  # not for a script on its own
+    assert ready.post("/api/power", {"on": False}, client_key=key)[0] == 200
     phone.wait_attr("power", "data-powered", "false")
     assert "OFF" in phone.page.inner_text("[data-testid=power]")
     phone.page.click("[data-testid=power]")
@@ -349,3 +352,24 @@ def center(phone: Phone, testid: str) -> tuple[float, float]:
     box = phone.page.locator(f"[data-testid={testid}]").bounding_box()
     assert box is not None
     return box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+
+
+def test_the_pairing_token_is_nowhere_in_the_log_after_a_gui_session(
+    new_phone: Callable[..., Phone], ready: AppServer
+) -> None:
+    phone = open_phone(new_phone, ready)  # the pairing link, with the token in it
+    button = visible_button(ready.truth())
+    phone.page.touchscreen.tap(*phone.video_point(*button["pixel"], 640, 480))
+    phone.wait_until(lambda: phone.received_of("target_preview"), "the server's preview", 10)
+    phone.page.click("[data-testid=cancel]")
+    phone.page.click("[data-testid=power]")  # the socket's commands and REST's second path
+    phone.wait_attr("power", "data-powered", "false")
+    phone.page.click("[data-testid=stop]")
+    phone.page.reload()  # a second socket, from storage this time
+    phone.wait_frames(2)
+    phone.page.click("[data-testid=power]")
+    phone.wait_attr("power", "data-powered", "true")
+    log = "".join(ready.output)
+    assert "GET /ws" in log and "POST /api/stop" in log  # the access log is in there
+    assert ready.token not in log
+    assert "token=" not in phone.page.url  # nor in the address bar for the next screenshot

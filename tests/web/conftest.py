@@ -37,7 +37,7 @@ class Harness:
         return await resp.json()
 
     async def post(self, path: str, body: Any = None) -> Any:
-        return await self.client.post(path, json=body, headers=self.auth)
+        return await self.client.post(path, json={} if body is None else body, headers=self.auth)
 
 
 @pytest.fixture

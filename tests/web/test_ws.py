@@ -11,11 +11,15 @@ import numpy as np
 from aiohttp import ClientWebSocketResponse, WSMsgType
 
 from tests.web.conftest import TOKEN, Harness
+from wheelarm.web.auth import WS_PROTOCOL, ws_token_protocol
 from wheelarm.web.ws import FRAME_HEADER
 
 
 async def connect(harness: Harness, **headers: str) -> ClientWebSocketResponse:
-    return await harness.client.ws_connect(f"/ws?token={TOKEN}", headers=headers)
+    """A socket paired as the GUI pairs it: the token offered as a subprotocol."""
+    return await harness.client.ws_connect(
+        "/ws", protocols=(WS_PROTOCOL, ws_token_protocol(TOKEN)), headers=headers
+    )
 
 
 async def next_json(ws: ClientWebSocketResponse, kind: str) -> dict[str, Any]:
@@ -64,7 +68,7 @@ async def test_malformed_messages_get_an_error_reply_and_change_nothing(harness:
     for raw, fragment in [
         ("not json", "not valid JSON"),
         ("[1, 2]", '"type"'),
-        ('{"type": "teleport"}', "unknown message type"),
+        ('{"type": "teleport"}', "unknown command 'teleport'"),
         ('{"type": "power", "on": 1}', "on: Input should be a valid boolean"),
         ('{"type": "jog", "linear": [0, 0, "fast"]}', "linear.2"),
         ('{"type": "target", "x": -4, "y": 3, "frame_seq": 1}', "outside"),
@@ -124,7 +128,7 @@ async def test_stop_gets_through_the_rate_limit(harness: Harness) -> None:
     await ws.send_json({"type": "ping", "i": -1})
     answers = await replies(ws, limit + 7)
     assert [a["type"] for a in answers[limit : limit + 5]] == ["error"] * 5  # over the limit
-    assert answers[limit + 5] == {"type": "ack", "command": "stop"}
+    assert answers[limit + 5]["type"] == "ack" and answers[limit + 5]["command"] == "stop"
     assert harness.app.state == "stopped"
     # Everything else stays limited.
     assert "too many messages" in answers[limit + 6]["message"]
@@ -147,6 +151,23 @@ async def test_foreign_origin_is_refused(harness: Harness) -> None:
     ws = await connect(harness, Origin=own)
     assert (await next_json(ws, "hello"))["type"] == "hello"
     await ws.close()
+
+
+async def test_the_token_pairs_as_a_subprotocol_or_in_the_query_and_nothing_else(
+    harness: Harness,
+) -> None:
+    ws = await connect(harness)
+    assert ws.protocol == WS_PROTOCOL  # the server never echoes the token's protocol
+    assert (await next_json(ws, "hello"))["client_key"]
+    await ws.close()
+    scripted = await harness.client.ws_connect(f"/ws?token={TOKEN}")
+    assert (await next_json(scripted, "hello"))["type"] == "hello"
+    await scripted.close()
+    wrong = [(WS_PROTOCOL,), (WS_PROTOCOL, ws_token_protocol("wrong")), ("wheelarm.bearer.!!",)]
+    for protocols in wrong:
+        offered = {"Sec-WebSocket-Protocol": ",".join(protocols)}
+        resp = await harness.client.get("/ws", headers=offered)
+        assert resp.status == 401, protocols
 
 
 async def test_frames_arrive_as_binary_with_their_sequence_number(harness: Harness) -> None:

@@ -16,6 +16,10 @@ class Message(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
 
+class EmptyRequest(Message):
+    """A command without parameters: any field is an error."""
+
+
 class TargetRequest(Message):
     """A touch on the frame the user saw: pixel coordinates in that frame."""
 

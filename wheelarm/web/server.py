@@ -7,16 +7,18 @@ import json
 import math
 import time
 from collections.abc import AsyncIterator
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 from aiohttp import web
-from pydantic import BaseModel, ValidationError
+from pydantic import ValidationError
 
 from wheelarm.app import App
-from wheelarm.errors import TargetRejectedError
 from wheelarm.web.auth import make_auth_middleware
-from wheelarm.web.messages import FaultRequest, JogRequest, PowerRequest, TargetRequest, describe
+from wheelarm.web.commands import Caller, CommandError
+from wheelarm.web.json_input import MAX_BODY_BYTES, BadInputError, parse_object
+from wheelarm.web.messages import FaultRequest, describe
 from wheelarm.web.overlays import FingerPathOverlay
 from wheelarm.web.stream import FrameEncoder, mjpeg_handler, snapshot_handler
 from wheelarm.web.ws import WebSocketHandler
@@ -28,6 +30,7 @@ SOURCE_STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 APP_KEY = web.AppKey("wheelarm_app", App)
 ENCODER_KEY = web.AppKey("encoder", FrameEncoder)
 WS_KEY = web.AppKey("ws", WebSocketHandler)
+CLIENT_HEADER = "X-Wheelarm-Client"  # a connected GUI's key (its hello): REST as that GUI
 STATUS_MAX_AGE_S = 0.05  # /api/status bodies are rebuilt at most this often
 
 
@@ -67,27 +70,33 @@ def error(message: str, status: int) -> web.Response:
     return web.json_response({"error": message}, status=status)
 
 
-async def read_body(request: web.Request, model: type[BaseModel]) -> Any:
-    """Parse and validate a JSON body; raise a 400 with a plain message when it is wrong."""
-    if request.content_length is not None and request.content_length > 16384:
-        raise web.HTTPRequestEntityTooLarge(max_size=16384, actual_size=request.content_length)
-    try:
-        raw = await request.json() if request.can_read_body else {}
-    except json.JSONDecodeError:
-        raise web.HTTPBadRequest(
-            text=json.dumps({"error": "body is not valid JSON"}), content_type="application/json"
-        ) from None
-    if not isinstance(raw, dict):
-        raise web.HTTPBadRequest(
-            text=json.dumps({"error": "body must be a JSON object"}),
+async def read_object(request: web.Request) -> dict[str, Any]:
+    """The request's JSON object, bounded before parsing; a 4xx with one line when it is wrong."""
+    if request.content_length is not None and request.content_length > MAX_BODY_BYTES:
+        raise web.HTTPRequestEntityTooLarge(
+            max_size=MAX_BODY_BYTES,
+            actual_size=request.content_length,
+            text=json.dumps({"error": f"body over the limit of {MAX_BODY_BYTES} bytes"}),
             content_type="application/json",
         )
     try:
-        return model.model_validate(raw)
-    except ValidationError as exc:
+        return parse_object(await request.read() if request.can_read_body else b"")
+    except BadInputError as exc:
         raise web.HTTPBadRequest(
-            text=json.dumps({"error": describe(exc)}), content_type="application/json"
+            text=json.dumps({"error": str(exc)}), content_type="application/json"
         ) from None
+
+
+async def run_command(request: web.Request, kind: str) -> web.Response:
+    """A REST command through the same layer as the WebSocket's."""
+    commands = request.app[WS_KEY].commands
+    body = await read_object(request)
+    caller = Caller(commands.registry.by_key(request.headers.get(CLIENT_HEADER)))
+    try:
+        reply = await commands.run(kind, body, caller)
+    except CommandError as exc:
+        return error(exc.message, exc.status)
+    return web.json_response(reply.body, status=reply.http_status)
 
 
 def build_routes(web_app: web.Application) -> None:
@@ -104,43 +113,8 @@ def build_routes(web_app: web.Application) -> None:
     async def status(request: web.Request) -> web.Response:
         return web.Response(body=request.app[STATUS_KEY].json(), content_type="application/json")
 
-    @routes.post("/api/target")
-    async def target(request: web.Request) -> web.Response:
-        req: TargetRequest = await read_body(request, TargetRequest)
-        app = request.app[APP_KEY]
-        try:
-            if not req.confirm:
-                return web.json_response(await app.preview_target(req.x, req.y, req.frame_seq))
-            return web.json_response(
-                await app.select_target(req.x, req.y, req.frame_seq), status=202
-            )
-        except TargetRejectedError as exc:
-            return error(str(exc), getattr(exc, "status", 409))
-
-    @routes.post("/api/cancel")
-    async def cancel(request: web.Request) -> web.Response:
-        request.app[APP_KEY].cancel_task()
-        return web.json_response({"ok": True})
-
-    @routes.post("/api/stop")
-    async def stop(request: web.Request) -> web.Response:
-        request.app[APP_KEY].stop_motion()
-        return web.json_response({"ok": True, "state": request.app[APP_KEY].state})
-
-    @routes.post("/api/power")
-    async def power(request: web.Request) -> web.Response:
-        req: PowerRequest = await read_body(request, PowerRequest)
-        await request.app[APP_KEY].set_power(req.on)
-        return web.json_response({"ok": True, "on": req.on})
-
-    @routes.post("/api/jog")
-    async def jog(request: web.Request) -> web.Response:
-        req: JogRequest = await read_body(request, JogRequest)
-        try:
-            request.app[APP_KEY].jog(req.linear, req.angular)
-        except TargetRejectedError as exc:
-            return error(str(exc), 409)
-        return web.json_response({"ok": True})
+    for kind in ("target", "cancel", "stop", "power", "jog"):
+        routes.post(f"/api/{kind}")(partial(run_command, kind=kind))
 
     @routes.get("/stream.mjpg")
     async def stream(request: web.Request) -> web.StreamResponse:
@@ -166,9 +140,11 @@ def build_routes(web_app: web.Application) -> None:
         world = request.app[APP_KEY].sim_world()
         if world is None:
             return error("no simulator: the configured drivers are real hardware", 404)
-        req: FaultRequest = await read_body(request, FaultRequest)
         try:
+            req = FaultRequest.model_validate(await read_object(request))
             world.inject_fault(req.kind, req.duration_s)
+        except ValidationError as exc:
+            return error(describe(exc), 400)
         except ValueError as exc:
             return error(str(exc), 400)
         return web.json_response({"ok": True, "kind": req.kind, "duration_s": req.duration_s})
@@ -189,7 +165,8 @@ def build_routes(web_app: web.Application) -> None:
 def create_web_app(app: App, start_app: bool = True) -> web.Application:
     """The aiohttp application around ``app``; it starts and stops ``app`` with itself."""
     web_app = web.Application(
-        middlewares=[make_auth_middleware(app.token)], client_max_size=64 * 1024
+        middlewares=[make_auth_middleware(app.token, app.config.web.allowed_origins)],
+        client_max_size=MAX_BODY_BYTES,
     )
     web_app[APP_KEY] = app
     # Drawn first, under the vision's overlay that app.start() adds.

@@ -4,19 +4,17 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import itertools
 import json
 import logging
 import struct
-from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
-from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
-from pydantic import ValidationError
 
-from wheelarm.errors import TargetRejectedError
-from wheelarm.web.messages import JogRequest, PowerRequest, TargetRequest, describe
+from wheelarm.web.auth import WS_PROTOCOL
+from wheelarm.web.commands import Caller, CommandError, CommandLayer
+from wheelarm.web.control_registry import Client, ControlRegistry
+from wheelarm.web.json_input import BadInputError, parse_json
 
 if TYPE_CHECKING:
     from wheelarm.app import App
@@ -28,56 +26,6 @@ FRAME_HEADER = struct.Struct("<II")  # frame_seq, reserved
 STATUS_PERIOD_S = 0.2
 
 
-@dataclass
-class Client:
-    """One connected GUI."""
-
-    id: int
-    ws: web.WebSocketResponse
-    allowance: float
-    last_refill_s: float
-    jogging: bool = False
-    tasks: list[asyncio.Task[None]] = field(default_factory=list)
-
-
-class ControlRegistry:
-    """Who may move the arm: the first client, until another one explicitly takes over."""
-
-    def __init__(self) -> None:
-        self.clients: dict[int, Client] = {}
-        self.controller_id: int | None = None
-        self._ids = itertools.count(1)
-
-    def new_id(self) -> int:
-        return next(self._ids)
-
-    def add(self, client: Client) -> None:
-        self.clients[client.id] = client
-        if self.controller_id is None:
-            self.controller_id = client.id
-
-    def remove(self, client: Client) -> None:
-        self.clients.pop(client.id, None)
-        if self.controller_id == client.id:
-            self.controller_id = None
-
-    def take_over(self, client: Client) -> None:
-        self.controller_id = client.id
-
-    def is_controller(self, client: Client) -> bool:
-        return self.controller_id == client.id
-
-
-def origin_allowed(request: web.Request, allowed: list[str]) -> bool:
-    """Browsers send Origin; it must be this server (as the browser reached it) or listed."""
-    origin = request.headers.get("Origin")
-    if origin is None:
-        return True  # not a browser: the token alone decides
-    if origin in allowed:
-        return True
-    return urlsplit(origin).netloc == request.host
-
-
 class WebSocketHandler:
     """Serves /ws for every client; reads happen only in the handler task."""
 
@@ -85,12 +33,14 @@ class WebSocketHandler:
         self.app = app
         self.encoder = encoder
         self.registry = ControlRegistry()
+        self.commands = CommandLayer(app, self.registry, self._broadcast_control)
         self.web = app.config.web
 
     async def handle(self, request: web.Request) -> web.StreamResponse:
-        if not origin_allowed(request, self.web.allowed_origins):
-            return web.json_response({"error": "WebSocket origin not allowed"}, status=403)
-        ws = web.WebSocketResponse(heartbeat=5.0, max_msg_size=self.web.max_message_bytes)
+        # The auth middleware has checked the token and the Origin.
+        ws = web.WebSocketResponse(
+            heartbeat=5.0, max_msg_size=self.web.max_message_bytes, protocols=(WS_PROTOCOL,)
+        )
         await ws.prepare(request)
         now = self.app.clock.now()
         client = Client(self.registry.new_id(), ws, self.web.max_messages_per_s, now)
@@ -118,18 +68,21 @@ class WebSocketHandler:
             "client_id": client.id,
             "controller": self.registry.is_controller(client),
             "controller_id": self.registry.controller_id,
+            "client_key": client.key,
             "width": self.app.config.camera_model.width,
             "height": self.app.config.camera_model.height,
         }
 
     async def _disconnect(self, client: Client) -> None:
-        for task in client.tasks:
-            task.cancel()
-        await asyncio.gather(*client.tasks, return_exceptions=True)
+        # The bookkeeping and the halt come before any await: the handler itself may be
+        # cancelled while it waits below, and a cancelled wait must not keep the client.
         was_controller = self.registry.is_controller(client)
         self.registry.remove(client)
         if was_controller:
             self.app.client_disconnected(jogging=client.jogging)
+        for task in client.tasks:
+            task.cancel()
+        await asyncio.gather(*client.tasks, return_exceptions=True)
 
     def _rate_ok(self, client: Client) -> bool:
         now = self.app.clock.now()
@@ -144,66 +97,34 @@ class WebSocketHandler:
     async def _on_text(self, client: Client, text: str) -> None:
         # The size limit is the socket's (max_msg_size); every message counts against the rate.
         rate_ok = self._rate_ok(client)
+        message: Any = None
+        reason: str | None = None
         try:
-            message: Any = json.loads(text)
-            parsed = True
-        except json.JSONDecodeError:
-            message, parsed = None, False
+            message = parse_json(text)
+        except BadInputError as exc:
+            reason = str(exc)
         is_stop = isinstance(message, dict) and message.get("type") == "stop"
         # STOP is never refused for speed: a client hammering the arm must still be able to stop it.
         if not rate_ok and not is_stop:
             await self._error(client, "too many messages: slow down")
             return
-        if not parsed:
-            await self._error(client, "message is not valid JSON")
+        if reason is not None:
+            await self._error(client, f"message is not valid JSON: {reason}")
             return
         if not isinstance(message, dict) or not isinstance(message.get("type"), str):
             await self._error(client, 'message must be an object with a "type"')
             return
         kind = message.pop("type")
-        try:
-            await self._dispatch(client, kind, message)
-        except ValidationError as exc:
-            await self._error(client, f"{kind}: {describe(exc)}", kind)
-        except TargetRejectedError as exc:
-            await self._error(client, str(exc), kind)
-
-    async def _dispatch(self, client: Client, kind: str, body: dict[str, Any]) -> None:
         if kind == "ping":
-            await self._send(client, {"type": "pong", **body})
+            await self._send(client, {"type": "pong", **message})
             return
-        if kind == "stop":
-            self.app.stop_motion()  # from every paired client, always
-            await self._send(client, {"type": "ack", "command": "stop"})
+        try:
+            reply = await self.commands.run(kind, message, Caller(client))
+        except CommandError as exc:
+            await self._error(client, exc.message, kind)
             return
-        if kind == "takeover":
-            self.registry.take_over(client)
-            await self._broadcast_control()
-            return
-        if kind not in ("target", "cancel", "power", "jog"):
-            await self._error(client, f"unknown message type {kind!r}")
-            return
-        if not self.registry.is_controller(client):
-            await self._error(client, "view only: take over control first", kind)
-            return
-        if kind == "target":
-            req = TargetRequest.model_validate(body)
-            if req.confirm:
-                result = await self.app.select_target(req.x, req.y, req.frame_seq)
-                await self._send(client, {"type": "target_started", **result})
-            else:
-                preview = await self.app.preview_target(req.x, req.y, req.frame_seq)
-                await self._send(client, {"type": "target_preview", **preview})
-        elif kind == "cancel":
-            self.app.cancel_task()
-            await self._send(client, {"type": "ack", "command": "cancel"})
-        elif kind == "power":
-            await self.app.set_power(PowerRequest.model_validate(body).on)
-            await self._send(client, {"type": "ack", "command": "power"})
-        elif kind == "jog":
-            jog = JogRequest.model_validate(body)
-            client.jogging = any(jog.linear) or any(jog.angular)
-            self.app.jog(jog.linear, jog.angular)
+        if reply.ws_type is not None:
+            await self._send(client, {"type": reply.ws_type, **reply.body})
 
     async def _broadcast_control(self) -> None:
         for other in list(self.registry.clients.values()):
