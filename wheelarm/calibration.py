@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import shutil
-import time
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,14 +11,13 @@ from typing import Any, Protocol, runtime_checkable
 
 import cv2
 import numpy as np
-import yaml
 
 from wheelarm.clock import Clock, RealClock, wait_for
 from wheelarm.command_clock import command_clock
 from wheelarm.config import Config
+from wheelarm.config_file import YamlPath, check_writable, save_updates, update_config_file
 from wheelarm.drivers import CameraDriver, DriverContext, create_driver
 
-YamlPath = tuple[str | int, ...]
 Progress = Callable[[str], None]
 
 
@@ -259,125 +256,6 @@ async def calibrate_camera(
     return result
 
 
-# -- writing the config file ----------------------------------------------------------------
-
-
-def _flow(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return ".nan" if math.isnan(value) else (".inf" if value > 0 else "-.inf")
-        mantissa, e, exponent = f"{value:.10g}".partition("e")
-        # YAML 1.1 (PyYAML) reads 5e-05 as a string: the mantissa needs its decimal point.
-        return (mantissa if "." in mantissa else mantissa + ".0") + e + exponent
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_flow(v) for v in value) + "]"
-    if value is None:
-        return "null"
-    return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
-
-
-def _find(node: yaml.Node, path: YamlPath) -> tuple[yaml.Node | None, yaml.Node, int]:
-    """Walk ``path``; return (node or None, deepest existing node, how many keys matched)."""
-    current = node
-    for depth, key in enumerate(path):
-        nxt: yaml.Node | None = None
-        if isinstance(current, yaml.MappingNode):
-            nxt = next((v for k, v in current.value if k.value == str(key)), None)
-        elif isinstance(current, yaml.SequenceNode) and isinstance(key, int):
-            nxt = current.value[key] if 0 <= key < len(current.value) else None
-        if nxt is None:
-            return None, current, depth
-        current = nxt
-    return current, current, len(path)
-
-
-def set_yaml_values(text: str, updates: dict[YamlPath, Any]) -> str:
-    """Set values in a YAML document's text, keeping its comments and layout.
-
-    Existing scalars and lists are replaced where they stand; a missing key is added to its
-    mapping (block or flow style); a missing top-level section is appended at the end.
-    """
-    root = yaml.compose(text) or yaml.compose("{}")
-    assert root is not None
-    spans, missing = [], []
-    for path, value in updates.items():
-        node, _, _ = _find(root, path)
-        if node is None:
-            missing.append((path, value))
-        else:
-            spans.append((node.start_mark.index, node.end_mark.index, _flow(value)))
-    for start, end, new in sorted(spans, reverse=True):  # back to front: indexes stay valid
-        text = text[:start] + new + text[end:]
-    for path, value in missing:
-        root = yaml.compose(text) or yaml.compose("{}")
-        assert root is not None
-        _, parent, depth = _find(root, path)
-        if not isinstance(parent, yaml.MappingNode):
-            raise KeyError(f"{'.'.join(map(str, path))}: no such list item in the file")
-        text = _insert_key(text, parent, path[depth:], value)
-    return text
-
-
-def _nest(keys: YamlPath, value: Any) -> Any:
-    for key in reversed(keys[1:]):
-        value = {str(key): value}
-    return value
-
-
-def _insert_key(text: str, mapping: yaml.MappingNode, keys: YamlPath, value: Any) -> str:
-    inner = _nest(keys, value)
-    if mapping.flow_style:
-        close = mapping.end_mark.index - 1  # the closing brace
-        entry = f"{keys[0]}: {_flow(inner)}"
-        sep = ", " if mapping.value else ""
-        return text[:close].rstrip() + sep + entry + text[close:]
-    if not mapping.value:  # an empty block mapping is written as {} or nothing
-        raise KeyError(f"cannot add {keys[0]!r} to an empty mapping")
-    first_key = mapping.value[0][0]
-    indent = " " * first_key.start_mark.column
-    last_value = mapping.value[-1][1]
-    line_end = text.find("\n", last_value.end_mark.index - 1)
-    if isinstance(inner, dict):
-        body = yaml.safe_dump({str(keys[0]): inner}, default_flow_style=False, sort_keys=False)
-        block = "".join(f"\n{indent}{line}" for line in body.rstrip("\n").split("\n"))
-    else:
-        block = f"\n{indent}{keys[0]}: {_flow(inner)}"
-    if line_end < 0:
-        return text + block + "\n"
-    return text[:line_end] + block + text[line_end:]
-
-
-def update_config_file(path: Path, updates: dict[YamlPath, Any]) -> Path:
-    """Edit the config file in place with a timestamped backup beside it; return the backup."""
-    original = path.read_text(encoding="utf-8")
-    edited = set_yaml_values(original, updates)
-    data = yaml.safe_load(edited)
-    for key_path, value in updates.items():
-        got: Any = data
-        for key in key_path:
-            got = got[key]
-        if not _same(got, value):  # a safety net: never write a file that reads back wrong
-            raise RuntimeError(f"editing {path} went wrong at {key_path} (reads {got!r})")
-    backup = path.with_name(f"{path.name}.bak-{time.strftime('%Y%m%d-%H%M%S')}")
-    shutil.copy2(path, backup)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(edited, encoding="utf-8")
-    tmp.replace(path)
-    return backup
-
-
-def _same(got: Any, want: Any) -> bool:
-    if isinstance(want, list | tuple):
-        return isinstance(got, list) and len(got) == len(want) and all(map(_same, got, want))
-    if isinstance(want, float) and isinstance(got, int | float):
-        return math.isclose(got, want, rel_tol=1e-9, abs_tol=1e-12)
-    return bool(got == want)
-
-
 def camera_model_updates(calib: CameraCalibration) -> dict[YamlPath, Any]:
     return {
         ("camera_model", "width"): calib.width,
@@ -420,6 +298,7 @@ async def calibrate_camera_command(
         if problem:
             out(problem)
             return 2
+    check_writable(config_path)
     out(f"Show the board ({_board_words(spec)}) to the camera; hold it still in each place.")
     async with command_clock(config, clock) as run_clock:
         camera = create_driver("camera", config, DriverContext(run_clock, config, {}))
@@ -436,9 +315,7 @@ async def calibrate_camera_command(
     if calib.rms_px > 1.0:
         out("reprojection error above 1 px: blurred or bent board? Not written; try again.")
         return 1
-    backup = write_camera_model(config_path, calib)
-    out(f"camera_model written to {config_path} (previous file kept as {backup.name})")
-    return 0
+    return save_updates(config_path, camera_model_updates(calib), "camera_model", out)
 
 
 def _charuco_problem(spec: CharucoSpec) -> str | None:
@@ -569,6 +446,7 @@ async def calibrate_joints_command(
     The reference pose defaults to all joints at 0 rad (for the default arm: stretched straight
     forward and level, the hand pointing forward).
     """
+    check_writable(config_path)
     clock = clock or RealClock()
     n = len(config.robot.joints)
     reference = list(reference_q_rad) if reference_q_rad is not None else [0.0] * n
@@ -598,6 +476,4 @@ async def calibrate_joints_command(
         await arm.stop()
     for i, (o, d) in enumerate(zip(calib.offsets_ticks, calib.directions, strict=True)):
         out(f"joint {i}: offset_ticks {o}, direction {d:+d}")
-    backup = update_config_file(config_path, joint_updates(calib))
-    out(f"drivers.arm.joints written to {config_path} (previous file kept as {backup.name})")
-    return 0
+    return save_updates(config_path, joint_updates(calib), "drivers.arm.joints", out)

@@ -10,10 +10,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from wheelarm.calibration import update_config_file
 from wheelarm.clock import Clock, wait_for
 from wheelarm.command_clock import command_clock
 from wheelarm.config import CameraModelConfig, Config
+from wheelarm.config_file import check_writable, save_updates
 from wheelarm.drivers import ArmDriver, CameraDriver, DriverContext, create_driver
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
@@ -217,6 +217,7 @@ async def calibrate_finger_command(
     Without ``clock``: real time, or with ``sim.clock: lockstep`` a lockstep clock driven here
     as fast as the CPU allows (the simulator's tests and benches).
     """
+    check_writable(config_path)
     out("The wrist turns a few degrees each way: keep the space in front of the arm clear.")
     try:
         async with command_clock(config, clock) as run_clock:
@@ -225,6 +226,4 @@ async def calibrate_finger_command(
         out(f"finger calibration stopped: {exc}")
         return 1
     out(calib.summary())
-    backup = update_config_file(config_path, finger_updates(calib))
-    out(f"robot.mounts.finger written to {config_path} (previous file kept as {backup.name})")
-    return 0
+    return save_updates(config_path, finger_updates(calib), "robot.mounts.finger", out)

@@ -20,13 +20,13 @@ from wheelarm.calibration import (
     detect_board,
     direction_from_motion,
     joint_updates,
-    set_yaml_values,
     solve_intrinsics,
     write_camera_model,
     zero_offsets,
 )
 from wheelarm.clock import LockstepClock
 from wheelarm.config import CameraModelConfig, Config
+from wheelarm.config_file import set_yaml_values
 from wheelarm.drivers import CameraDriver, DriverContext, Frame
 
 from .board_render import BoardRenderer, board_poses
@@ -162,7 +162,7 @@ def test_joint_calibration_writes_offsets_into_the_pi_config(tmp_path: Path) -> 
     path = tmp_path / "config.pi.yaml"
     path.write_text((ROOT / "config.pi.yaml").read_text())
     calib = JointCalibration([2000, 1100, 3000, 2048, 1500], [1, -1, 1, 1, -1], [0] * 5)
-    from wheelarm.calibration import update_config_file
+    from wheelarm.config_file import update_config_file
 
     update_config_file(path, joint_updates(calib))
     joints = yaml.safe_load(path.read_text())["drivers"]["arm"]["joints"]
