@@ -44,7 +44,7 @@ def test_set_items_from_both_sides_accumulate_top_level_first(
     argv = ["--set", "control.nonsense=1", "--set", "web.port=-1", "doctor", "--set", "web.port=-2"]
     assert main(argv) == 2
     assert capsys.readouterr().err.strip().splitlines() == [
-        "--set control.nonsense=1: control.nonsense: Extra inputs are not permitted (got 1)",
+        "--set control.nonsense=1: control.nonsense: unknown key (got 1)",
         "--set web.port=-2: web.port: Input should be greater than or equal to 0 (got -2)",
     ]
 
@@ -89,7 +89,7 @@ def test_drivers_with_a_bad_config_still_lists_then_reports_and_exits_2(
     assert main(["--set", "control.rate=1", "drivers"]) == 2
     captured = capsys.readouterr()
     assert captured.err.strip().splitlines() == [
-        "--set control.rate=1: control.rate: Extra inputs are not permitted (got 1)"
+        "--set control.rate=1: control.rate: unknown key (did you mean 'rate_hz'?) (got 1)"
     ]
     rows = _listed(captured.out)
     for kind in GROUPS:

@@ -108,7 +108,7 @@ def test_bad_override_is_reported_with_its_text() -> None:
     with pytest.raises(ConfigError) as info:
         load_config(ROOT / "config.yaml", ["web.port=-5", "control.nonsense=1"])
     assert info.value.messages == [
-        "--set control.nonsense=1: control.nonsense: Extra inputs are not permitted (got 1)",
+        "--set control.nonsense=1: control.nonsense: unknown key (got 1)",
         "--set web.port=-5: web.port: Input should be greater than or equal to 0 (got -5)",
     ]
 
@@ -130,3 +130,19 @@ def test_cli_exits_2_with_every_message_before_starting(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == expected_messages(path)
     assert "serving" not in proc.stdout
+
+
+def test_errors_suggest_the_key_meant_and_name_no_internal_class() -> None:
+    cases = {
+        "web.portt=1": "web.portt: unknown key (did you mean 'port'?) (got 1)",
+        "contrl.rate_hz=1": "contrl: unknown key (did you mean 'control'?)",
+        "robot.joints.0.mx=1": "robot.joints.0.mx: unknown key (did you mean 'max'?)",
+        "web.zzzzz=1": "web.zzzzz: unknown key (this section has: host, port,",
+        "control=7": "control: should be a section of keys and values, not a single value",
+    }
+    for override, expected in cases.items():
+        with pytest.raises(ConfigError) as info:
+            load_config(ROOT / "config.yaml", [override])
+        (message,) = info.value.messages
+        assert message.startswith(f"--set {override}: {expected}"), message
+        assert "Config" not in message and "Extra inputs" not in message, message

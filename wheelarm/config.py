@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -429,18 +430,60 @@ def _short(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
+def _model_in(annotation: Any) -> type[BaseModel] | None:
+    """The pydantic model an annotation holds (itself, a list's item, an Optional's value)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in get_args(annotation):
+        found = _model_in(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def _keys_at(model: type[BaseModel], path: tuple[str | int, ...]) -> list[str]:
+    """The keys a section at ``path`` (below ``model``) accepts; empty when unknown."""
+    annotation: Any = model
+    for part in path:
+        if isinstance(part, int):
+            continue  # a list item: the same annotation holds its model
+        section = _model_in(annotation)
+        if section is None or part not in section.model_fields:
+            return []
+        annotation = section.model_fields[part].annotation
+    section = _model_in(annotation)
+    return list(section.model_fields) if section is not None else []
+
+
+def _plain_message(err: Any, model: type[BaseModel]) -> str:
+    """pydantic's message in a user's words: no class names, a suggestion for a typo."""
+    if err["type"] == "extra_forbidden":
+        key = str(err["loc"][-1])
+        known = _keys_at(model, tuple(err["loc"][:-1]))
+        close = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+        if close:
+            return f"unknown key (did you mean {close[0]!r}?)"
+        if known and len(known) <= 12:
+            return f"unknown key (this section has: {', '.join(known)})"
+        return "unknown key"
+    if err["type"] in ("model_type", "model_attributes_type", "dict_type"):
+        return "should be a section of keys and values, not a single value"
+    return str(err["msg"]).removeprefix("Value error, ")
+
+
 def _format_errors(
     exc: ValidationError,
     source: str,
     lines: dict[tuple[str | int, ...], int],
     overridden: dict[str, str],
     prefix: tuple[str | int, ...] = (),
+    model: type[BaseModel] | None = None,
 ) -> list[str]:
     messages = []
     for err in exc.errors():
         loc = (*prefix, *err["loc"])
         dotted = ".".join(str(p) for p in loc) or "(top level)"
-        message = err["msg"].removeprefix("Value error, ")
+        message = _plain_message(err, model or Config)
         got = "" if err["type"] == "missing" else f" (got {_short(err.get('input'))})"
         messages.append(f"{error_source(loc, source, lines, overridden)}: {dotted}: {message}{got}")
     return messages
@@ -454,7 +497,15 @@ def error_source(
 ) -> str:
     """Where the value at ``loc`` came from: ``--set KEY=VALUE`` that set it, else FILE:LINE."""
     dotted = ".".join(str(p) for p in loc)
-    override = next((k for k in overridden if dotted == k or dotted.startswith(k + ".")), None)
+    # The --set that set this value, a section around it, or a key inside it.
+    override = next(
+        (
+            k
+            for k in overridden
+            if dotted == k or dotted.startswith(k + ".") or k.startswith(dotted + ".")
+        ),
+        None,
+    )
     if override is not None:
         return f"--set {override}={overridden[override]}"
     probe = loc
@@ -536,6 +587,7 @@ def format_validation_errors(
     lines: dict[tuple[str | int, ...], int],
     overridden: dict[str, str],
     prefix: tuple[str | int, ...],
+    model: type[BaseModel] | None = None,
 ) -> list[str]:
     """Public wrapper so driver option errors read exactly like config errors."""
-    return _format_errors(exc, source, lines, overridden, prefix)
+    return _format_errors(exc, source, lines, overridden, prefix, model)

@@ -260,7 +260,9 @@ def validate_driver_options(
         try:
             cls.Options.model_validate(section.options())
         except ValidationError as exc:
-            problems.extend(format_validation_errors(exc, source, lines, overridden, prefix))
+            problems.extend(
+                format_validation_errors(exc, source, lines, overridden, prefix, cls.Options)
+            )
     return problems
 
 

@@ -1,4 +1,4 @@
-# expect: CONFIG:14: control.rate: Extra inputs are not permitted (got 50)
+# expect: CONFIG:14: control.rate: unknown key (did you mean 'rate_hz'?) (got 50)
 robot:
   joints:
     - {a: 0.0, alpha: 1.5707963, d: 0.10, min: -2.6, max: 2.6, max_speed: 1.0}
