@@ -72,21 +72,14 @@ class SimCamera(_SimDriver, CameraDriver):
 
     async def next_frame(self, after_seq: int = -1) -> Frame:
         """The newest frame newer than ``after_seq``, waiting on the clock for it if needed."""
-        world = self.world
         clock = self.context.clock
         candidate = after_seq + 1
         while True:
-            world.advance()
-            newest = world.frame_index_at(clock.now())
-            if newest >= candidate:
-                candidate = newest
-            else:
-                await clock.sleep_until(world.frame_time(candidate))
-                continue
-            if world.camera_frozen() or world.frame_dropped(candidate):
-                candidate += 1
-                continue
-            return await self._render(candidate)
+            # One call per step: over the world process's socket each call costs the app CPU.
+            candidate, wait_until = self.world.next_frame_choice(candidate, clock.now())
+            if wait_until is None:
+                return await self._render(candidate)
+            await clock.sleep_until(wait_until)
 
     async def _render(self, k: int) -> Frame:
         cached = self.world.cached_frame(k)

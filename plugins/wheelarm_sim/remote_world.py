@@ -11,6 +11,7 @@ import numpy as np
 
 from wheelarm.drivers import Frame
 from wheelarm.errors import HardwareFaultError
+from wheelarm_sim.frame_share import FrameReader
 from wheelarm_sim.world import FsrReading
 
 # What a client may call on the world process's SimWorld; nothing else is served.
@@ -29,6 +30,7 @@ SERVED = frozenset(
         "frame_time",
         "fsr_reading",
         "info",
+        "next_frame_choice",
         "inject_fault",
         "joint_state",
         "render_frame",
@@ -47,6 +49,8 @@ SERVED = frozenset(
         "warm_renderer",
     }
 )
+# Calls whose Frame comes back through the connection's shared memory slot.
+FRAME_CALLS = frozenset({"cached_frame", "render_frame"})
 # Errors that cross the socket as themselves; any other arrives as a RuntimeError.
 ERRORS: dict[str, type[Exception]] = {
     "ValueError": ValueError,
@@ -71,6 +75,7 @@ class RemoteWorld:
         self._local = threading.local()
         self._connections: list[Connection] = []
         self._lock = threading.Lock()
+        self._frames = FrameReader()
         info = self.info()
         self.n_joints: int = int(info["n_joints"])
         self.coast_s: float = float(info["coast_s"])
@@ -133,12 +138,16 @@ class RemoteWorld:
     def camera_frozen(self) -> bool:
         return bool(self.call("camera_frozen"))
 
+    def next_frame_choice(self, candidate: int, now_s: float) -> tuple[int, float | None]:
+        k, wait_until = self.call("next_frame_choice", candidate, now_s)
+        return int(k), None if wait_until is None else float(wait_until)
+
     def cached_frame(self, k: int) -> Frame | None:
-        frame: Frame | None = self.call("cached_frame", k)
-        return frame
+        return self._frames.read(self.call("cached_frame", k))
 
     def render_frame(self, k: int) -> Frame:
-        frame: Frame = self.call("render_frame", k)
+        frame = self._frames.read(self.call("render_frame", k))
+        assert frame is not None
         return frame
 
     def warm_renderer(self) -> None:

@@ -357,6 +357,18 @@ class SimWorld:
         pose = self.true_camera_pose() if camera_pose is None else camera_pose
         return project(self.lens, self.max_ray_r2, np.asarray(points_base, float), pose)
 
+    def next_frame_choice(self, candidate: int, now_s: float) -> tuple[int, float | None]:
+        """The camera's next step from frame ``candidate`` on, at ``now_s``, in one call:
+        (k, None) to take frame k now, or (k, t) to look for frame k again at time t (a frozen
+        camera or a dropped frame moves on to the next one)."""
+        self.advance()
+        newest = self.frame_index_at(now_s)
+        if newest < candidate:
+            return candidate, self.frame_time(candidate)
+        if self.camera_frozen() or self.frame_dropped(newest):
+            return newest + 1, self.frame_time(newest + 1)
+        return newest, None
+
     def frame_index_at(self, t_s: float) -> int:
         """The newest frame whose capture time is not after ``t_s``."""
         return max(0, math.floor((t_s - self.t0_s) * self.sim.camera_fps + 1e-9))

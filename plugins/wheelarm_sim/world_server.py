@@ -22,7 +22,8 @@ from typing import Any
 from wheelarm.clock import RealClock
 from wheelarm.config import load_config
 from wheelarm.errors import ConfigError
-from wheelarm_sim.remote_world import SERVED
+from wheelarm_sim.frame_share import FrameSlot
+from wheelarm_sim.remote_world import FRAME_CALLS, SERVED
 from wheelarm_sim.world import SimWorld
 
 log = logging.getLogger("wheelarm_sim.world_server")
@@ -30,38 +31,56 @@ log = logging.getLogger("wheelarm_sim.world_server")
 READY = "world: serving at "
 
 
-def serve_connection(world: SimWorld, conn: Connection) -> None:
-    """Answer one client's calls until it hangs up."""
+def serve_connection(world: SimWorld, conn: Connection, slots: set[FrameSlot]) -> None:
+    """Answer one client's calls until it hangs up; frames go through its shared slot."""
+    slot = FrameSlot()
+    slots.add(slot)
     with conn:
-        while True:
-            try:
-                name, args = conn.recv()
-            except (EOFError, OSError):
-                return
-            try:
-                if name not in SERVED:
-                    raise ValueError(f"the world serves no call named {name!r}")
-                reply: tuple[bool, Any] = (True, getattr(world, name)(*args))
-            except Exception as exc:  # the caller gets it; the world goes on
-                reply = (False, (type(exc).__name__, str(exc)))
-            try:
-                conn.send(reply)
-            except (OSError, EOFError):
-                return
+        try:
+            while True:
+                try:
+                    name, args = conn.recv()
+                except (EOFError, OSError):
+                    return
+                try:
+                    if name not in SERVED:
+                        raise ValueError(f"the world serves no call named {name!r}")
+                    value = getattr(world, name)(*args)
+                    if name in FRAME_CALLS:
+                        value = slot.describe(value)
+                    reply: tuple[bool, Any] = (True, value)
+                except Exception as exc:  # the caller gets it; the world goes on
+                    reply = (False, (type(exc).__name__, str(exc)))
+                try:
+                    conn.send(reply)
+                except (OSError, EOFError):
+                    return
+        finally:
+            slot.close()
+            slots.discard(slot)
 
 
 def serve(world: SimWorld, address: str) -> None:
     """Accept clients on ``address`` (a Unix socket path) until the process is told to stop."""
     path = Path(address)
     path.unlink(missing_ok=True)
-    with Listener(address, family="AF_UNIX") as listener:
-        os.chmod(address, 0o600)  # only this user's processes may drive the simulated arm
-        print(f"{READY}{address}", flush=True)
-        while True:
-            conn = listener.accept()
-            threading.Thread(
-                target=serve_connection, args=(world, conn), name="world-client", daemon=True
-            ).start()
+    slots: set[FrameSlot] = set()
+    try:
+        with Listener(address, family="AF_UNIX") as listener:
+            os.chmod(address, 0o600)  # only this user's processes may drive the simulated arm
+            print(f"{READY}{address}", flush=True)
+            while True:
+                conn = listener.accept()
+                threading.Thread(
+                    target=serve_connection,
+                    args=(world, conn, slots),
+                    name="world-client",
+                    daemon=True,
+                ).start()
+    finally:
+        # The client threads are daemons that die with the process: their slots go here.
+        for slot in list(slots):
+            slot.close()
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from wheelarm_sim.drivers import SimArm, SimCamera, SimContactSensor
+from wheelarm_sim.frame_share import SHM_DIR
 from wheelarm_sim.remote_world import RemoteWorld, WorldGoneError
 from wheelarm_sim.world_server import READY
 
@@ -103,3 +104,22 @@ def test_a_world_process_that_went_away_is_a_hardware_fault(
 def test_a_world_process_needs_the_wall_clock() -> None:
     with pytest.raises(ConfigError, match="wall clock"):
         load_config(CONFIG, ["sim.world=/tmp/x.sock", "sim.clock=lockstep"])
+
+
+def test_frames_come_through_shared_memory_and_its_files_go_with_the_process(
+    world_process: tuple[subprocess.Popen[str], str],
+) -> None:
+    proc, address = world_process
+    world = RemoteWorld(address)
+    k = world.frame_index_at(time.monotonic())  # the world runs on this monotonic clock
+    first = world.render_frame(k)
+    again = world.cached_frame(k)
+    assert first.seq == k and again is not None and again.seq == k
+    assert np.array_equal(first.image, again.image) and first.image.std() > 5.0
+    assert first.image.flags.writeable and first.image.base is None  # a copy, not the slot
+    slots = list(SHM_DIR.glob(f"wheelarm-frame-{proc.pid}-*"))
+    assert slots, "the frame did not come through a shared slot"
+    proc.terminate()
+    proc.wait(10)
+    assert not [p for p in slots if p.exists()], "the world left its frame files behind"
+    world.close()
