@@ -63,6 +63,7 @@ vision:
   sift_max_side_px: 200    # SIFT runs on the search window (and the template) shrunk to at most this side; bounds its cost (px)
   redetect_scale: 0.7      # the full-frame re-detection after a loss searches the frame resampled by this; 0.7 costs half of full size (-)
   max_keyframes: 15        # the mapper keeps at most this many keyframes (-)
+  max_map_points: 3000     # ... and at most this many points, those the newest keyframe sees and the best observed first (-)
   ptam:                    # the PTAM-style mapper (map units: arbitrary until the sonar scale)
     init_corners: 500              # corners followed from the first frame during initialisation (-)
     init_corner_spacing_px: 10.0   # minimum distance between those corners (px)

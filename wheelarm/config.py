@@ -175,6 +175,9 @@ class VisionConfig(Section):
         0.7, gt=0, le=1, description="full-frame re-detection searches the frame resampled by this"
     )
     max_keyframes: int = Field(15, ge=2)
+    max_map_points: int = Field(
+        3000, ge=100, description="the map keeps at most this many points (the best observed)"
+    )
     ptam: PtamConfig = PtamConfig()
 
 

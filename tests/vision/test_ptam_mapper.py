@@ -152,3 +152,25 @@ def test_a_reset_drops_the_result_of_a_running_job(pool: ThreadPoolExecutor) -> 
     maker.keyframe_gate.set()
     assert mapper.wait_idle(GUARD_S)
     assert store.current() is None and mapper.stats.keyframes == 0
+
+
+def test_the_map_keeps_at_most_its_point_budget_the_newest_view_first() -> None:
+    from wheelarm.vision.ptam.mapmaker import _Work
+
+    work = object.__new__(_Work)
+    n = 10
+    work.points = np.arange(3 * n, dtype=float).reshape(n, 3)
+    work.point_ids = np.arange(100, 100 + n, dtype=np.int64)
+    # Keyframe 0 sees every point, keyframe 1 the first six, keyframe 2 (the newest) points 8, 9.
+    obs_kf = [0] * n + [1] * 6 + [2, 2]
+    obs_pt = list(range(n)) + list(range(6)) + [8, 9]
+    work.obs_kf = np.array(obs_kf, dtype=np.int64)
+    work.obs_pt = np.array(obs_pt, dtype=np.int64)
+    work.obs_px = np.zeros((len(obs_kf), 2))
+    work.cap_points(4, newest=2)
+    assert sorted(work.point_ids.tolist()) == [104, 105, 108, 109]  # 8, 9 seen now; 4, 5 newest
+    assert work.points.shape == (4, 3) and work.obs_pt.max() == 3
+    assert np.array_equal(work.points[work.point_ids == 108][0], [24.0, 25.0, 26.0])
+    before = work.point_ids.copy()
+    work.cap_points(10, newest=2)  # within the budget: nothing changes
+    assert np.array_equal(work.point_ids, before)

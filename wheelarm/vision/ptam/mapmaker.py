@@ -101,6 +101,23 @@ class _Work:
         self.obs_kf = np.where(self.obs_kf > k, self.obs_kf - 1, self.obs_kf)
         del self.keyframes[k]
 
+    def cap_points(self, max_points: int, newest: int) -> None:
+        """Keep at most ``max_points``: those the newest keyframe sees, then the most observed.
+
+        Press after press over the same panel adds new points for corners the map already has;
+        without a bound the map (and each frame's tracking) grew with every press."""
+        n = self.points.shape[0]
+        if n <= max_points:
+            return
+        counts = np.bincount(self.obs_pt, minlength=n)
+        seen_now = np.zeros(n, dtype=bool)
+        seen_now[self.obs_pt[self.obs_kf == newest]] = True
+        # lexsort: the last key is the primary one; newer points win ties.
+        order = np.lexsort((self.point_ids, counts, seen_now))
+        keep = np.zeros(n, dtype=bool)
+        keep[order[-max_points:]] = True
+        self.keep_points(keep)
+
     def prune(self) -> None:
         """Drop points with fewer than two observations or behind a camera observing them."""
         counts = np.bincount(self.obs_pt, minlength=self.points.shape[0])
@@ -199,10 +216,13 @@ def initial_snapshot(init: InitialMap, camera: PinholeCamera) -> MapSnapshot:
 class MapMaker:
     """The mapping computations themselves, synchronous; `Mapper` runs them in the pool."""
 
-    def __init__(self, camera: PinholeCamera, cfg: PtamConfig, max_keyframes: int) -> None:
+    def __init__(
+        self, camera: PinholeCamera, cfg: PtamConfig, max_keyframes: int, max_points: int
+    ) -> None:
         self.camera = camera
         self.cfg = cfg
         self.max_keyframes = max_keyframes
+        self.max_points = max_points
         self.measurer = PointMeasurer(camera, cfg.lk_window_px, cfg.lk_levels, cfg.lk_max_error)
         self.orb = cv2.ORB.create()
         self.intrinsics = (camera.fx, camera.fy, camera.cx, camera.cy)
@@ -226,8 +246,9 @@ class MapMaker:
         self._new_points(work, k)
         if len(work.keyframes) > self.max_keyframes:
             k = self._drop_farthest(work, k)
-        _with_descriptors(work, k, self.camera, self.orb)
         work.prune()
+        work.cap_points(self.max_points, k)
+        _with_descriptors(work, k, self.camera, self.orb)
         return work.snapshot(), k
 
     def _cull_bad_points(self, work: _Work, cand: KeyFrameCandidate) -> None:

@@ -104,7 +104,9 @@ class Ptam:
             corner_quality=self.cfg.corner_quality,
         )
         self._mapper = Mapper(
-            self._store, MapMaker(self.camera, self.cfg, vision.max_keyframes), executor
+            self._store,
+            MapMaker(self.camera, self.cfg, vision.max_keyframes, vision.max_map_points),
+            executor,
         )
         self._lock = threading.Lock()
         self._clear_tracking()
