@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from wheelarm.config import Config, load_config
 from wheelarm.errors import ConfigError, WheelarmError
+from wheelarm.memory import settle_allocator
 
 if TYPE_CHECKING:
     from wheelarm.calibration import Board
@@ -74,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("drivers", parents=[common], help="list installed drivers and whether they load")
 
     bench = sub.add_parser("bench", parents=[common], help="benchmarks (simulator, lockstep)")
-    bench.add_argument("which", choices=["accuracy", "pipeline", "task", "control"])
+    bench.add_argument("which", choices=["accuracy", "pipeline", "task", "control", "soak"])
     bench.add_argument("--json", action="store_true", help="last line of output is one JSON object")
     bench.add_argument(
         "--trials",
@@ -91,8 +92,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--realtime",
         action="store_true",
-        help="task: on the wall clock, `wheelarm run` touched over its web API, the simulated "
-        "world in a process of its own",
+        help="task, soak: on the wall clock, `wheelarm run` touched over its web API, the "
+        "simulated world in a process of its own (soak: a stream client watching)",
+    )
+    bench.add_argument(
+        "--presses",
+        type=_positive_int,
+        default=None,
+        help="soak: presses in one app instance (default 200; 30 with --realtime)",
     )
     bench.add_argument(
         "--cpu-budget",
@@ -327,8 +334,12 @@ def _print_result(result: dict[str, Any], as_json: bool) -> None:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     config = _load(args)
-    if (args.realtime or args.cpu_budget is not None) and args.which != "task":
-        raise SystemExit("wheelarm bench: --realtime and --cpu-budget belong to `bench task`")
+    if args.realtime and args.which not in ("task", "soak"):
+        raise SystemExit("wheelarm bench: --realtime belongs to `bench task` and `bench soak`")
+    if args.cpu_budget is not None and args.which != "task":
+        raise SystemExit("wheelarm bench: --cpu-budget belongs to `bench task --realtime`")
+    if args.presses is not None and args.which != "soak":
+        raise SystemExit("wheelarm bench: --presses belongs to `bench soak`")
     if args.cpu_budget is not None and not args.realtime:
         raise SystemExit("wheelarm bench: --cpu-budget needs --realtime (lockstep time waits)")
     if args.which == "control":
@@ -349,6 +360,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         result = run_pipeline_bench(config, rounds=args.trials or 3)
         # The stages alone say little about a given Pi: the whole app's CPU on the wall clock.
         result["app"] = app_cpu(config, args.config, args.overrides)
+    elif args.which == "soak":
+        from wheelarm.bench.soak import run_soak_bench
+
+        presses = args.presses or (30 if args.realtime else 200)
+        result = run_soak_bench(config, args.config, args.overrides, presses, args.realtime)
     elif args.realtime:
         from wheelarm.bench.realtime import run_realtime_bench
 
@@ -423,6 +439,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     # OpenBLAS's threaded kernels run ~100x slower when the other core is busy (the mapper and
     # the tracker share two cores); numpy is not imported yet, so this still takes effect.
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    settle_allocator()  # before any thread: a day of presses must not grow the heap
     args = parse_args(argv)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,

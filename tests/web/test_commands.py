@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import logging
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
 from tests.web.conftest import TOKEN, Harness
 from tests.web.test_ws import connect, next_json
-from wheelarm.web.access_log import SecretFilter, redact_url
+from wheelarm.web.access_log import AccessLogger, SecretFilter, redact_url
 from wheelarm.web.server import CLIENT_HEADER
 
 UP = {"linear": [0.0, -0.6, 0.0], "angular": [0.0, 0.0, 0.0]}
@@ -98,3 +100,34 @@ def test_the_token_is_redacted_from_logged_urls_and_every_log_line() -> None:
     records = handler.lines
     assert len(records) == 2 and all(TOKEN not in r for r in records), records
     assert "REDACTED" in records[0] and "REDACTED" in records[1]
+
+
+def test_the_access_log_skips_routine_polls_and_redacts_the_rest() -> None:
+    logger = logging.getLogger("wheelarm.test.access")
+    handler = ListHandler()
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    access = AccessLogger(logger, "")
+
+    def request(method: str, path_qs: str) -> Any:
+        return SimpleNamespace(
+            method=method, path_qs=path_qs, path=path_qs.split("?")[0], remote="10.0.0.7"
+        )
+
+    try:
+        for method, path_qs, status in [
+            ("GET", "/api/status", 200),
+            ("GET", "/static/app.js", 200),
+            ("GET", f"/api/status?token={TOKEN}", 401),
+            ("POST", f"/api/jog?token={TOKEN}", 200),
+            ("GET", "/ws", 101),
+        ]:
+            response = SimpleNamespace(status=status, body_length=9)
+            access.log(request(method, path_qs), response, 0.01)
+    finally:
+        logger.removeHandler(handler)
+    assert [line.split('"')[1] for line in handler.lines] == [
+        "GET /api/status?token=REDACTED",
+        "POST /api/jog?token=REDACTED",
+        "GET /ws",
+    ]

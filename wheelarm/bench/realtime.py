@@ -21,7 +21,8 @@ import threading
 import time
 import urllib.error
 import urllib.request
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
@@ -31,9 +32,11 @@ from wheelarm.app import TaskOutcome
 from wheelarm.bench.cpu_budget import CpuBudget
 from wheelarm.bench.task import (
     PreparedTrial,
+    Timeline,
     _empty_record,
     _judge,
     _percentile,
+    note_progress,
     prepare_trial,
     summarise,
 )
@@ -145,25 +148,16 @@ def _sets(overrides: Sequence[str]) -> list[str]:
     return [arg for item in overrides for arg in ("--set", item)]
 
 
-def realtime_trial(
-    config: Config,
+@contextmanager
+def served_app(
     config_path: str,
     overrides: Sequence[str],
     seed: int,
-    cpu_budget: float | None,
-    calibrate_finger: bool = True,
-    idle_s: float = 0.0,
-) -> dict[str, Any]:
-    """One trial on the wall clock; the per-trial record (the lockstep one plus timing).
-
-    With ``idle_s`` the app is first left alone that long (no target, no request) and its CPU
-    use then is the record's ``idle_cpu`` (cores).
-    """
-    started = time.perf_counter()
-    prepared = prepare_trial(config, seed, calibrate_finger)
-    budget = None
-    if cpu_budget is not None:
-        budget = CpuBudget.create(cpu_budget, APP_CORE, f"wheelarm-bench-{os.getpid()}")
+    prepared: PreparedTrial,
+    budget: CpuBudget | None,
+) -> Iterator[tuple[ApiClient, ChildProcess]]:
+    """The world in a process of its own, the arm at the prepared start, and ``wheelarm run``
+    (held to ``budget``) on it; both stopped on the way out."""
     with tempfile.TemporaryDirectory(prefix="wheelarm-world-") as tmp:
         address = str(Path(tmp) / "world.sock")
         common = [*overrides, f"sim.seed={seed}", "sim.clock=realtime"]
@@ -209,17 +203,42 @@ def realtime_trial(
                 preexec=budget.enter if budget else None,
             )
             port = int(app.wait_for(SERVING, START_LIMIT_S, "wheelarm run").group(1))
-            record = _drive(ApiClient(port), app, budget, config, seed, prepared, idle_s)
-            if not record["success"]:
-                # What the app logged is the first thing to read about a failed trial.
-                lines = [line.rstrip() for line in app.lines if "aiohttp.access" not in line]
-                record["log_tail"] = lines[-LOG_TAIL:]
+            yield ApiClient(port), app
         finally:
             if app is not None:
                 app.stop()
             world.stop()
-            if budget is not None:
-                budget.remove()
+
+
+def realtime_trial(
+    config: Config,
+    config_path: str,
+    overrides: Sequence[str],
+    seed: int,
+    cpu_budget: float | None,
+    calibrate_finger: bool = True,
+    idle_s: float = 0.0,
+) -> dict[str, Any]:
+    """One trial on the wall clock; the per-trial record (the lockstep one plus timing).
+
+    With ``idle_s`` the app is first left alone that long (no target, no request) and its CPU
+    use then is the record's ``idle_cpu`` (cores).
+    """
+    started = time.perf_counter()
+    prepared = prepare_trial(config, seed, calibrate_finger)
+    budget = None
+    if cpu_budget is not None:
+        budget = CpuBudget.create(cpu_budget, APP_CORE, f"wheelarm-bench-{os.getpid()}")
+    try:
+        with served_app(config_path, overrides, seed, prepared, budget) as (api, app):
+            record = _drive(api, app, budget, config, seed, prepared, idle_s)
+            if not record["success"]:
+                # What the app logged is the first thing to read about a failed trial.
+                lines = [line.rstrip() for line in app.lines if "aiohttp.access" not in line]
+                record["log_tail"] = lines[-LOG_TAIL:]
+    finally:
+        if budget is not None:
+            budget.remove()
     record["finger_correction_mm"] = prepared.correction_mm
     record["wall_s"] = round(time.perf_counter() - started, 1)
     return record
@@ -287,10 +306,12 @@ def _drive(
     fps: list[float] = []
     latency: list[float] = []
     rate: list[float] = []
+    timeline: Timeline = []
     status = api.get("/api/status")
     while time.monotonic() - touched_s < BUDGET_S:
         time.sleep(POLL_S)
         status = api.get("/api/status")
+        note_progress(timeline, time.monotonic() - touched_s, status)
         vision, motion = status.get("vision") or {}, status.get("motion") or {}
         if vision.get("fps") is not None:
             fps.append(float(vision["fps"]))
@@ -308,6 +329,7 @@ def _drive(
     motion = status.get("motion") or {}
     record["scale_at_end"] = status.get("scale")
     record["map_at_end"] = status.get("map")
+    record["timeline"] = timeline
     record.update(
         vision_fps=_percentile(fps, 50),
         vision_latency_s=_percentile(latency, 95),

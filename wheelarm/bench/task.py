@@ -377,22 +377,10 @@ async def _drive(app: Any, prepared: PreparedTrial, seed: int, budget_s: float) 
         record["reason"] = f"touch refused: {exc}"
         return record
     deadline = touched_s + budget_s
-    # (time since the touch, state, map quality, keyframes, scale samples) whenever one of the
-    # first three changes.
-    timeline: list[tuple[float, str, str, int, int]] = []
+    timeline: Timeline = []
     while app.task is not None and clock.now() < deadline:
         await clock.advance(STEP_S)
-        status = app.status()
-        entry = (
-            round(clock.now() - touched_s, 1),
-            str(status["state"]),
-            str(status["map"]["quality"]),
-            int(status["map"]["keyframes"]),
-            int(status["scale"]["samples"]),
-        )
-        if not timeline or entry[1:4] != timeline[-1][1:4]:
-            timeline.append(entry)
-            log.debug("seed %d %s", seed, entry)
+        note_progress(timeline, clock.now() - touched_s, app.status())
     record["timeline"] = timeline
     timed_out = app.task is not None
     state_at_end = app.state
@@ -404,6 +392,23 @@ async def _drive(app: Any, prepared: PreparedTrial, seed: int, budget_s: float) 
     return _judge(
         record, config, truth, app.last_task, touched_s, timed_out, budget_s, state_at_end
     )
+
+
+Timeline = list[tuple[float, str, str, int, int]]
+
+
+def note_progress(timeline: Timeline, since_touch_s: float, status: dict[str, Any]) -> None:
+    """Append (s since the touch, state, map quality, keyframes, scale samples) when one of
+    the first three changed: where a slow trial spent its time."""
+    entry = (
+        round(since_touch_s, 1),
+        str(status["state"]),
+        str(status["map"]["quality"]),
+        int(status["map"]["keyframes"]),
+        int(status["scale"]["samples"]),
+    )
+    if not timeline or entry[1:4] != timeline[-1][1:4]:
+        timeline.append(entry)
 
 
 def _vision_summary(status: dict[str, Any]) -> dict[str, Any]:

@@ -9,6 +9,9 @@ from aiohttp import web
 from aiohttp.abc import AbstractAccessLogger
 
 REDACTED = "REDACTED"
+# Polled all day by every open phone: logged only when they fail, or a day of use would put
+# hundreds of thousands of lines in the journal.
+QUIET_PATHS = ("/api/status", "/snapshot.jpg", "/static/", "/favicon.ico")
 TOKEN_IN_QUERY = re.compile(r"(?i)([?&#]token=)[^&#\s]*")
 
 
@@ -18,11 +21,13 @@ def redact_url(url: str) -> str:
 
 
 class AccessLogger(AbstractAccessLogger):
-    """One line per request: client, method, path (token redacted), status, size, duration.
-
-    No Referer: on the first visit it is the pairing link itself."""
+    """One line per request (polls only when they fail): client, method, path (token
+    redacted), status, size, duration. No Referer: on the first visit it is the pairing link."""
 
     def log(self, request: web.BaseRequest, response: web.StreamResponse, time: float) -> None:
+        routine = request.method == "GET" and response.status < 400
+        if routine and request.path.startswith(QUIET_PATHS):
+            return
         self.logger.info(
             '%s "%s %s" %d %d %.3fs',
             request.remote,
