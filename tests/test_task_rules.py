@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from wheelarm.task import (
+    LOST_MAP_RESET_S,
     OBLIQUE_READINGS,
     SETTLED_M,
     STUCK_WINDOW,
     FrozenReading,
+    LostMapCheck,
     SettleTimer,
     TiltedMapCheck,
 )
@@ -54,3 +56,13 @@ def test_a_map_that_takes_the_sonar_readings_is_not_tilted() -> None:
     check.update(map_good=True)
     verdicts.update(incidence=OBLIQUE_READINGS * 2, accepted=OBLIQUE_READINGS)
     assert not check.update(map_good=True)
+
+
+def test_a_map_lost_for_a_second_without_a_break_is_replaced() -> None:
+    check = LostMapCheck()
+    assert not check.update(True, 10.0)
+    assert not check.update(True, 10.0 + 0.9 * LOST_MAP_RESET_S)
+    assert not check.update(False, 10.95)  # it found itself: the wait starts again
+    assert not check.update(True, 11.0)
+    assert check.update(True, 11.0 + LOST_MAP_RESET_S)
+    assert not check.update(True, 11.0 + LOST_MAP_RESET_S + 0.1)  # a new map gets its own time

@@ -50,6 +50,10 @@ MAPPING_MAX_S = 90.0  # ... and the wall time that takes at most (s)
 SLOW_VISION_FPS = 8.0  # below this the computer, not the view, is why mapping failed
 OBLIQUE_READINGS = 32  # sonar readings (2 s) too oblique to a good map: its panel is tilted
 MAP_RESETS = 2  # ... and the mapping starts a new map at most this often
+# A map lost this long while mapping is replaced by a new one: after many presses the keyframes
+# of the view the user parks the arm in can all have been traded for views near the panel, and
+# nothing then relocalises there (a day's 38th press failed every time after).
+LOST_MAP_RESET_S = 1.0
 SONAR_SILENT_S = 5.0  # mapping without a single usable sonar reading this long gives up (s)
 APPROACH_TIMEOUT_S = 25.0  # of time the approach was not held back by a slow vision (s)
 PACED_MAX_S = 90.0  # ... and of wall time at most (s)
@@ -170,6 +174,24 @@ class TiltedMapCheck:
         return self._verdicts.get(verdict, 0) - self._since.get(verdict, 0)
 
 
+class LostMapCheck:
+    """True once the map has been lost for ``LOST_MAP_RESET_S`` without a break."""
+
+    def __init__(self) -> None:
+        self._since_s: float | None = None
+
+    def update(self, lost: bool, now_s: float) -> bool:
+        if not lost:
+            self._since_s = None
+            return False
+        if self._since_s is None:
+            self._since_s = now_s
+        if now_s - self._since_s < LOST_MAP_RESET_S:
+            return False
+        self._since_s = None
+        return True
+
+
 class SettleTimer:
     """True once a PBVS error has stayed inside the settle band for ``SETTLED_S``."""
 
@@ -275,9 +297,13 @@ class PressTask:
         first_pose = poses.version
         moves = list(EXPLORE_MOVES)
         tilted = TiltedMapCheck(self.io.vision.stats.scale_verdicts)
+        lost = LostMapCheck()
         resets = 0
         while not self._vision_ready():
             self._check_common(allow_lost=True)
+            if lost.update(self._map_quality() == "lost", self.io.clock.now()):
+                log.warning("the map does not find itself in this view: starting a new map")
+                self.io.vision.reset_map()
             if resets < MAP_RESETS and tilted.update(self._map_good()):
                 # A two-view start on a flat panel can pick the wrong one of its two planes:
                 # then the sonar's every echo looks oblique and the scale never converges.
@@ -570,9 +596,12 @@ class PressTask:
             and self._target_fresh()
         )
 
-    def _map_good(self) -> bool:
+    def _map_quality(self) -> str | None:
         pose = self.io.vision.camera_pose.latest()
-        return pose is not None and pose.quality == "good"
+        return None if pose is None else pose.quality
+
+    def _map_good(self) -> bool:
+        return self._map_quality() == "good"
 
     def _sonar_silent(self) -> bool:
         """No usable sonar reading for ``SONAR_SILENT_S``: the scale cannot converge."""

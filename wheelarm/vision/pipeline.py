@@ -212,10 +212,6 @@ class VisionPipeline:
         self.ranges = ranges
         self.joints = joints
         self.target_px: Topic[TargetPixel] = Topic("target_px")
-        # The frames PTAM works on: every camera frame while no target is tracked, else the
-        # frames the SIFT tracker takes, so that a slow computer's tracker and PTAM land on the
-        # same frames (a target needs both; on different frames it was dropped).
-        self._ptam_frames: Topic[Frame] = Topic("ptam_frames")
         self.camera_pose: Topic[CameraPose] = Topic("camera_pose")
         self.scale: Topic[ScaleStatus] = Topic("scale")
         self.target_cam: Topic[TargetEstimate] = Topic("target_cam")
@@ -312,7 +308,6 @@ class VisionPipeline:
         while True:
             version, frame = await self.frames.next(version)
             self._remember_frame(frame)
-            self._ptam_frames.publish(frame)
             selection = self._selection
             if selection is None or frame.seq <= selection.seq:
                 continue
@@ -376,9 +371,9 @@ class VisionPipeline:
         return still and self.clock.now() - self._ptam_s < _IDLE_POSE_INTERVAL_S
 
     async def _ptam_stage(self) -> None:
-        version = self._ptam_frames.version
+        version = self.frames.version
         while True:
-            version, frame = await self._ptam_frames.next(version)
+            version, frame = await self.frames.next(version)
             q = self._joint_history.at(frame.stamp_s)
             if self._idle_skip(q):
                 continue
