@@ -133,9 +133,7 @@ class AppServer:
         assert status == 200, f"GET {path}: {status} {body}"
         return body
 
-    def post(
-        self, path: str, body: Any = None, client_key: str | None = None
-    ) -> tuple[int, Any]:
+    def post(self, path: str, body: Any = None, client_key: str | None = None) -> tuple[int, Any]:
         return self.request("POST", path, body if body is not None else {}, client_key=client_key)
 
     def truth(self) -> dict[str, Any]:

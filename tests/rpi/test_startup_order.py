@@ -57,8 +57,7 @@ def test_a_busy_port_exits_2_in_one_line_having_opened_no_device(
     assert done.returncode == 2, done.stderr
     assert took_s < BUSY_EXIT_LIMIT_S
     assert done.stderr.strip().splitlines() == [
-        f"wheelarm: port {port} is in use — is wheelarm already running? "
-        "Use --port to pick another"
+        f"wheelarm: port {port} is in use — is wheelarm already running? Use --port to pick another"
     ]
     servos.drain()
     assert servos.received == []  # the servo bus was never opened
