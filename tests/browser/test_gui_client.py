@@ -55,13 +55,15 @@ def is_zero(jog: dict[str, list[float]]) -> bool:
 # pairing -------------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("link", ["/#token=", "/?token="])
 def test_token_is_stored_then_removed_from_the_address_bar(
-    new_phone: Callable[..., Phone], double: ProtocolDouble
+    new_phone: Callable[..., Phone], double: ProtocolDouble, link: str
 ) -> None:
     p = new_phone()
-    p.page.goto(f"{double.url}/?token={TOKEN}")
+    p.page.goto(f"{double.url}{link}{TOKEN}")  # as printed (a fragment), or an older link
     p.wait_frames(2)
     assert "token" not in p.page.url
+    assert p.sockets and all(TOKEN not in ws.url for ws in p.sockets)  # a subprotocol carries it
     assert p.page.evaluate("localStorage.getItem('wheelarm.token')") == TOKEN
     p.page.goto(f"{double.url}/")  # a later visit from the home-screen icon: no token in the URL
     p.wait_frames(2)
