@@ -179,7 +179,14 @@ def _realtime_soak(
     seed: int,
     progress: Callable[[dict[str, Any]], None],
 ) -> tuple[list[dict[str, Any]], int]:
-    from wheelarm.bench.realtime import POLL_S, TOKEN, _first_view, prepare_trial, served_app
+    from wheelarm.bench.realtime import (
+        POLL_S,
+        TOKEN,
+        _ended,
+        _first_view,
+        prepare_trial,
+        served_app,
+    )
 
     prepared = prepare_trial(config, seed)
     records = []
@@ -205,9 +212,9 @@ def _realtime_soak(
                     while time.monotonic() - touched_s < PRESS_BUDGET_S:
                         time.sleep(POLL_S)
                         status = api.get("/api/status")
-                        if status["state"] in ("done", "aborted", "stopped", "fault"):
+                        if _ended(status):
                             break
-                    timed_out = status["state"] not in ("done", "aborted", "stopped", "fault")
+                    timed_out = not _ended(status)
                     if timed_out:
                         api.call("POST", "/api/stop", {})
                     last = TaskOutcome(**status["last_task"]) if status["last_task"] else None
