@@ -93,7 +93,9 @@ def detect_board(image: np.ndarray, board: Board) -> View | None:
     corners, ids, _, _ = cv2.aruco.CharucoDetector(cv_board).detectBoard(gray)
     if ids is None or len(ids) < 6:
         return None
-    object_points = np.asarray(cv_board.getChessboardCorners(), np.float32)[ids.ravel()]
+    object_points = np.asarray(cv_board.getChessboardCorners(), np.float32)[
+        np.asarray(ids, dtype=np.intp).ravel()
+    ]
     return View(corners.reshape(-1, 2).astype(np.float32), object_points)
 
 

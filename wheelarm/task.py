@@ -589,12 +589,8 @@ class PressTask:
         return 0.0 if reading is None else reading_force_n(reading, self.cfg.max_force_n)
 
     def _vision_ready(self) -> bool:
-        status = self.io.vision.status()
-        return bool(
-            status["map"]["quality"] == "good"
-            and status["scale"].get("converged")
-            and self._target_fresh()
-        )
+        ready = self.io.vision.readiness()
+        return ready.map_good and ready.scale_converged and self._target_fresh()
 
     def _map_quality(self) -> str | None:
         pose = self.io.vision.camera_pose.latest()
@@ -624,13 +620,13 @@ class PressTask:
     def _mapping_failure(self, frames: int, elapsed_s: float) -> str:
         """Why the mapping gave up, in words that say what to do about it."""
         fps = frames / elapsed_s if elapsed_s > 0 else 0.0
-        status = self.io.vision.status()
+        ready = self.io.vision.readiness()
         if fps < SLOW_VISION_FPS:
             return (
                 f"could not build a 3D view of the panel: the computer is too slow (the vision "
                 f"ran at {fps:.0f} frames/s); close other programs and try again"
             )
-        if status["map"]["quality"] == "good" and not status["scale"].get("converged"):
+        if ready.map_good and not ready.scale_converged:
             if self._sonar_silent():
                 return (
                     "could not measure the distance to the panel: the distance sensor gets "
@@ -638,10 +634,10 @@ class PressTask:
                 )
             return (
                 "could not measure the distance to the panel: the vision could pair only "
-                f"{status['scale']['samples']} sonar readings with its views (it ran at "
+                f"{ready.scale_samples} sonar readings with its views (it ran at "
                 f"{fps:.0f} frames/s); keep the panel in view and try again"
             )
-        if status["map"]["quality"] == "good" and not self._target_fresh():
+        if ready.map_good and not self._target_fresh():
             return "lost sight of the button while measuring the wall: keep it in view"
         return (
             "could not build a 3D view of the panel: move the arm so the button is "
@@ -672,10 +668,8 @@ class PressTask:
             if now - self._lost_since_s > self.cfg.lost_timeout_s:
                 raise TaskAbort("the camera stopped sending images")
             return
-        status = self.io.vision.status()
-        lost = not status["target"]["tracking"] or (
-            not allow_lost and status["map"]["quality"] == "lost"
-        )
+        ready = self.io.vision.readiness()
+        lost = not ready.tracking or (not allow_lost and ready.map_lost)
         if lost:
             self._lost_since_s = self._lost_since_s or now
             if now - self._lost_since_s > self.cfg.lost_timeout_s:

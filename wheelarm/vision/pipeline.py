@@ -25,7 +25,9 @@ from wheelarm.inline_executor import InlineExecutor
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
 from wheelarm.vision.ptam.ptam import Ptam
+from wheelarm.vision.ptam.tracker import Quality
 from wheelarm.vision.rate import RateMeter
+from wheelarm.vision.readiness import VisionReadiness
 from wheelarm.vision.scale import ScaleEstimator, ScaleStatus, Verdict
 from wheelarm.vision.sift_tracker import SiftTracker, TrackQuality, TrackResult, to_gray
 from wheelarm.vision.snap import snap_to_button
@@ -761,21 +763,33 @@ class VisionPipeline:
 
     # -- status and overlay --------------------------------------------------------------------
 
+    def readiness(self) -> VisionReadiness:
+        """The map, the scale and the target as the task decides on them."""
+        track = self._last_track if self._selection is not None else None
+        pose = self.camera_pose.latest()
+        scale = self.scale_estimator.status
+        return VisionReadiness(
+            map_quality=Quality.UNINITIALIZED if pose is None else Quality(pose.quality),
+            scale_converged=bool(scale.converged),
+            scale_samples=scale.samples,
+            tracking=bool(track is not None and track.track.tracked),
+        )
+
     def status(self) -> dict[str, Any]:
         """The ``target``, ``map`` and ``scale`` fields of ``/api/status``."""
+        ready = self.readiness()
         track = self._last_track if self._selection is not None else None
         target = self.target_cam.latest() if track is not None else None
-        tracking = bool(track is not None and track.track.tracked)
         pose = self.camera_pose.latest()
         scale = self.scale_estimator.status
         return {
             "target": {
                 "pixel": list(track.track.pixel) if track and track.track.pixel else None,
                 "camera_m": None if target is None else [float(v) for v in target.position_cam_m],
-                "tracking": tracking,
+                "tracking": ready.tracking,
             },
             "map": {
-                "quality": "uninitialized" if pose is None else pose.quality,
+                "quality": str(ready.map_quality),
                 "keyframes": 0 if pose is None else pose.keyframes,
                 "points": 0 if pose is None else pose.points,
                 # Before the first map: why there is none yet (the two-view start's last word).
