@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from wheelarm.geometry import se3_exp
+from wheelarm.vision.camera import PinholeCamera
 from wheelarm.vision.ptam.bundle import BundleProblem, bundle_adjust
-from wheelarm.vision.ptam.camera import PinholeCamera
 from wheelarm.vision.ptam.lie import camera_centre, projection_jacobians, se3_log
 from wheelarm.vision.ptam.map import (
     MapSnapshot,

@@ -16,8 +16,8 @@ import numpy as np
 
 from wheelarm.config import PtamConfig
 from wheelarm.geometry import invert, make_pose
+from wheelarm.vision.camera import PinholeCamera
 from wheelarm.vision.ptam.bundle import BundleProblem, bundle_adjust
-from wheelarm.vision.ptam.camera import PinholeCamera
 from wheelarm.vision.ptam.corners import detect_corners
 from wheelarm.vision.ptam.lie import rotation_angle
 from wheelarm.vision.ptam.triangulation import triangulate

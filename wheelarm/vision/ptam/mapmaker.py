@@ -13,8 +13,8 @@ import cv2
 import numpy as np
 
 from wheelarm.config import PtamConfig
+from wheelarm.vision.camera import PinholeCamera
 from wheelarm.vision.ptam.bundle import BundleProblem, bundle_adjust
-from wheelarm.vision.ptam.camera import PinholeCamera
 from wheelarm.vision.ptam.corners import detect_corners
 from wheelarm.vision.ptam.initializer import InitialMap
 from wheelarm.vision.ptam.lie import rotation_angle

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from wheelarm.geometry import invert
-from wheelarm.vision.ptam.camera import PinholeCamera
+from wheelarm.vision.camera import PinholeCamera
 from wheelarm.vision.ptam.lie import camera_centre
 from wheelarm.vision.ptam.map import MapSnapshot
 

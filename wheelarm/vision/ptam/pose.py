@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from wheelarm.geometry import se3_exp
+from wheelarm.vision.camera import PinholeCamera
 from wheelarm.vision.fast_median import fast_median
-from wheelarm.vision.ptam.camera import PinholeCamera
 from wheelarm.vision.ptam.lie import projection_jacobians
 
 _TUKEY_C = 4.685

@@ -26,7 +26,7 @@ import numpy as np
 
 from wheelarm.config import CameraModelConfig, VisionConfig
 from wheelarm.geometry import invert, se3_exp
-from wheelarm.vision.ptam.camera import PinholeCamera
+from wheelarm.vision.camera import PinholeCamera
 from wheelarm.vision.ptam.initializer import Initializer, InitialMap
 from wheelarm.vision.ptam.lie import camera_centre, se3_log
 from wheelarm.vision.ptam.map import MapSnapshot, MapStore, similarity_pose_cw

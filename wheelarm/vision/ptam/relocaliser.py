@@ -11,7 +11,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from wheelarm.vision.ptam.camera import PinholeCamera
+from wheelarm.vision.camera import PinholeCamera
 from wheelarm.vision.ptam.corners import detect_corners
 from wheelarm.vision.ptam.lie import camera_centre, rotation_angle
 from wheelarm.vision.ptam.map import MapSnapshot

@@ -8,7 +8,7 @@ from enum import StrEnum
 import numpy as np
 
 from wheelarm.config import PtamConfig
-from wheelarm.vision.ptam.camera import PinholeCamera
+from wheelarm.vision.camera import PinholeCamera
 from wheelarm.vision.ptam.map import MapSnapshot
 from wheelarm.vision.ptam.measure import PointMeasurer
 from wheelarm.vision.ptam.pose import refine_pose

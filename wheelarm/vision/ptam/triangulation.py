@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from wheelarm.vision.ptam.camera import PinholeCamera
+from wheelarm.vision.camera import PinholeCamera
 from wheelarm.vision.ptam.lie import camera_centre
 
 

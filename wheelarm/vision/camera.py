@@ -6,6 +6,51 @@ import cv2
 import numpy as np
 
 from wheelarm.config import CameraModelConfig
+from wheelarm.vision import cvcompat
+
+
+def distort(
+    x: np.ndarray, y: np.ndarray, dist: np.ndarray | tuple[float, ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distorted normalised coordinates of undistorted ones (Brown model, k1 k2 p1 p2 k3)."""
+    k1, k2, p1, p2, k3 = (list(dist) + [0.0] * 5)[:5]
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+    return xd, yd
+
+
+def camera_matrix(model: CameraModelConfig) -> np.ndarray:
+    return np.array([[model.fx, 0.0, model.cx], [0.0, model.fy, model.cy], [0.0, 0.0, 1.0]])
+
+
+def project_points(points_cam: np.ndarray, model: CameraModelConfig) -> np.ndarray:
+    """Pixels (N, 2) of camera-frame points under the nominal model (eq. 1 plus distortion)."""
+    pts = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+    if pts.shape[0] == 0:
+        return np.empty((0, 2))
+    z = pts[:, 2:3]
+    xy = pts[:, :2] / np.where(np.abs(z) < 1e-12, 1e-12, z)
+    if any(model.dist):
+        xy = np.column_stack(distort(xy[:, 0], xy[:, 1], model.dist))
+    return np.column_stack((model.fx * xy[:, 0] + model.cx, model.fy * xy[:, 1] + model.cy))
+
+
+def undistort_pixels(pixels: np.ndarray, model: CameraModelConfig) -> np.ndarray:
+    """Normalised image coordinates (N, 2) of distorted pixels under the nominal model."""
+    pts = np.asarray(pixels, dtype=np.float64).reshape(-1, 1, 2)
+    if not any(model.dist):
+        k = camera_matrix(model)
+        flat = pts.reshape(-1, 2)
+        return np.column_stack(((flat[:, 0] - k[0, 2]) / k[0, 0], (flat[:, 1] - k[1, 2]) / k[1, 1]))
+    und = cvcompat.undistort_points(
+        pts,
+        camera_matrix(model),
+        np.asarray(model.dist, dtype=np.float64),
+        criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10),
+    )
+    return np.asarray(und, dtype=float).reshape(-1, 2)
 
 
 class PinholeCamera:
@@ -51,11 +96,7 @@ class PinholeCamera:
             return ideal_px.copy()
         x = (ideal_px[:, 0] - self.cx) / self.fx
         y = (ideal_px[:, 1] - self.cy) / self.fy
-        k1, k2, p1, p2, k3 = (list(self.dist) + [0.0] * 5)[:5]
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        xd, yd = distort(x, y, self.dist)
         return np.column_stack((xd * self.fx + self.cx, yd * self.fy + self.cy))
 
     def project_ideal(self, points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
