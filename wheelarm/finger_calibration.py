@@ -17,7 +17,7 @@ from wheelarm.config_file import check_writable, save_updates
 from wheelarm.drivers import ArmDriver, CameraDriver, DriverContext, create_driver
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
-from wheelarm.vision.target import undistort_pixels
+from wheelarm.vision.camera import undistort_pixels
 
 # The marker: a white ball (or disc) on the finger tip with a dark rim, as in the README.
 STATIC_RANGE_GREY = 30  # a pixel that changes less than this over all views is on the finger

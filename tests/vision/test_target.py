@@ -8,17 +8,12 @@ import pytest
 
 from wheelarm.config import CameraModelConfig, VisionConfig
 from wheelarm.geometry import rot_x, rot_y
-from wheelarm.vision.target import (
-    KeypointTriangulator,
-    TargetEstimator,
-    TrackedCorners,
-    fit_plane,
-    intersect_ray,
-    points_in_polygon,
-    project_points,
-    surface_layer,
-    undistort_pixels,
-)
+from wheelarm.vision.camera import project_points, undistort_pixels
+from wheelarm.vision.lk_corners import TrackedCorners
+from wheelarm.vision.panel_layers import surface_layer
+from wheelarm.vision.plane_fit import fit_plane, intersect_ray
+from wheelarm.vision.target import TargetEstimator, points_in_polygon
+from wheelarm.vision.triangulation import KeypointTriangulator
 
 DISTORTED = CameraModelConfig(
     fx=510.0, fy=505.0, cx=322.0, cy=236.0, dist=(-0.2, 0.08, 0.001, -0.002, 0.0)
@@ -409,7 +404,7 @@ def test_a_reset_from_another_thread_waits_for_a_read_in_progress(monkeypatch) -
     them in its thread; the reset used to land mid-read and crash the stage (IndexError)."""
     import threading
 
-    import wheelarm.vision.target as target_module
+    import wheelarm.vision.triangulation as triangulation_module
 
     model = CameraModelConfig()
     pts = np.column_stack([np.linspace(-0.05, 0.05, 10), np.zeros(10), np.full(10, 0.3)])
@@ -424,9 +419,9 @@ def test_a_reset_from_another_thread_waits_for_a_read_in_progress(monkeypatch) -
         resetter.join(timeout=0.05)  # unguarded, the reset is done by now
         return real_solve(a, b)
 
-    monkeypatch.setattr(target_module.np.linalg, "solve", solve_with_a_reset_racing)
+    monkeypatch.setattr(triangulation_module.np.linalg, "solve", solve_with_a_reset_racing)
     found, idx = tri.points()
-    monkeypatch.setattr(target_module.np.linalg, "solve", real_solve)
+    monkeypatch.setattr(triangulation_module.np.linalg, "solve", real_solve)
     resetter.join()
     np.testing.assert_allclose(found, pts[idx], atol=1e-6)
     assert len(idx) == 10

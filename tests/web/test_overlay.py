@@ -12,8 +12,9 @@ from tests.web.conftest import ROOT, Harness
 from wheelarm.config import load_config
 from wheelarm.control.pbvs import finger_geometry
 from wheelarm.kinematics import ArmModel
+from wheelarm.vision.camera import project_points
 from wheelarm.vision.finger_path import PathState, planned_finger_path
-from wheelarm.vision.target import TargetEstimate, project_points
+from wheelarm.vision.target import TargetEstimate
 
 # A button 40 cm ahead, a little right of and above the optical axis, panel facing the camera.
 TARGET = TargetEstimate(

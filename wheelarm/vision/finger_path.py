@@ -9,7 +9,8 @@ import cv2
 import numpy as np
 
 from wheelarm.config import CameraModelConfig
-from wheelarm.vision.target import TargetEstimate, project_points
+from wheelarm.vision.camera import project_points
+from wheelarm.vision.target import TargetEstimate
 
 PathState = Literal["approaching", "pressing"]
 

@@ -24,6 +24,9 @@ from wheelarm.geometry import invert
 from wheelarm.inline_executor import InlineExecutor
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
+from wheelarm.vision.camera import project_points
+from wheelarm.vision.lk_corners import TrackedCorners
+from wheelarm.vision.panel_layers import PanelLayers, layer_at, panel_layers, surface_layer
 from wheelarm.vision.ptam.ptam import Ptam
 from wheelarm.vision.ptam.tracker import Quality
 from wheelarm.vision.rate import RateMeter
@@ -31,17 +34,8 @@ from wheelarm.vision.readiness import VisionReadiness
 from wheelarm.vision.scale import ScaleEstimator, ScaleStatus, Verdict
 from wheelarm.vision.sift_tracker import SiftTracker, TrackQuality, TrackResult, to_gray
 from wheelarm.vision.snap import snap_to_button
-from wheelarm.vision.target import (
-    KeypointTriangulator,
-    PanelLayers,
-    TargetEstimate,
-    TargetEstimator,
-    TrackedCorners,
-    layer_at,
-    panel_layers,
-    project_points,
-    surface_layer,
-)
+from wheelarm.vision.target import TargetEstimate, TargetEstimator
+from wheelarm.vision.triangulation import KeypointTriangulator
 
 StageFactory = Callable[[], Coroutine[Any, Any, None]]
 
