@@ -444,9 +444,9 @@ def test_frames_are_searched_at_half_resolution_first(scene, monkeypatch) -> Non
     tried: list[bool] = []
     real_match = SiftTracker._match
 
-    def match(self, *args, **kwargs):  # type: ignore[no-untyped-def]
-        tried[-1] |= kwargs.get("half", args[8] if len(args) > 8 else None) is not None
-        return real_match(self, *args, **kwargs)
+    def match(self, gray, model, sift, plan):  # type: ignore[no-untyped-def]
+        tried[-1] |= plan.half is not None
+        return real_match(self, gray, model, sift, plan)
 
     monkeypatch.setattr(SiftTracker, "_match", match)
     real_track = SiftTracker.track
@@ -520,7 +520,7 @@ def test_the_match_radius_follows_how_far_off_the_prediction_was(
 def test_the_closed_form_fits_equal_general_least_squares() -> None:
     """Similarity, affine and leave-one-out residuals from the pair moments match lstsq/pinv,
     collinear sources included (they fall back to the general solver)."""
-    from wheelarm.vision.sift_tracker import _fit_affine, _fit_similarity, _loo_residuals
+    from wheelarm.vision.robust_fit import fit_affine, fit_similarity, loo_residuals
 
     rng = np.random.default_rng(3)
     for trial in range(60):
@@ -535,14 +535,14 @@ def test_the_closed_form_fits_equal_general_least_squares() -> None:
         design[0::2] = np.column_stack([src[:, 0], -src[:, 1], ones[:, 0], 0 * ones[:, 0]])
         design[1::2] = np.column_stack([src[:, 1], src[:, 0], 0 * ones[:, 0], ones[:, 0]])
         (a, b, tx, ty), *_ = np.linalg.lstsq(design, dst.reshape(-1), rcond=None)
-        assert np.allclose(_fit_similarity(src, dst)[:2], [[a, -b, tx], [b, a, ty]], atol=1e-6)
+        assert np.allclose(fit_similarity(src, dst)[:2], [[a, -b, tx], [b, a, ty]], atol=1e-6)
         affine_design = np.hstack([src, ones])
         coeffs, *_ = np.linalg.lstsq(affine_design, dst, rcond=None)
-        assert np.allclose(_fit_affine(src, dst)[:2], coeffs.T, atol=1e-6)
+        assert np.allclose(fit_affine(src, dst)[:2], coeffs.T, atol=1e-6)
         resid = np.linalg.norm(affine_design @ coeffs - dst, axis=1)
         hat = affine_design @ np.linalg.pinv(affine_design.T @ affine_design) @ affine_design.T
         loo = resid / np.maximum(1.0 - np.diag(hat), 1e-3)
-        assert np.allclose(_loo_residuals(src, dst), loo, rtol=1e-6, atol=1e-6)
+        assert np.allclose(loo_residuals(src, dst), loo, rtol=1e-6, atol=1e-6)
 
 
 def test_approaching_with_the_arm_s_motion_keeps_the_target(scene) -> None:

@@ -13,21 +13,21 @@ import numpy as np
 from wheelarm.config import VisionConfig
 from wheelarm.geometry import cyclic_next
 from wheelarm.vision import cvcompat
-from wheelarm.vision.fast_median import fast_median
+from wheelarm.vision.robust_fit import fit_robust
 
 # The template grows from the ROI in these steps (relative side) until it holds enough
 # keypoints: a touch on a plain button centre still gets its ring, label and the plate around.
 _TEMPLATE_GROWTH = (1.0, 1.5, 2.0, 2.5)
 _TEMPLATE_MIN_FEATURES = 40
-# SIFT needs context around a keypoint for its descriptor; crops carry this margin (at 12 px
-# as many inliers as at 16, and SIFT's cost goes with the crop's area). The box searched
-# around predicted keypoints carries less: a frame's edge descriptors are only matched, a
-# template's are kept (at 8 px for both, a synthetic approach lost the target 3× as often).
+# SIFT needs context around a keypoint for its descriptor; crops carry this margin and no more,
+# as SIFT's cost goes with the crop's area. The box searched around predicted keypoints carries
+# less: a frame's edge descriptors are only matched once, a template's are matched in every
+# frame after, so a template cut too thin loses the target.
 _CROP_MARGIN_PX = 12
 _BOX_MARGIN_PX = 8
 # Lower than OpenCV's 0.04 so the low-contrast brushed plate still yields keypoints; lower
-# still on a resampled image, whose finest details lose contrast (at half size this keeps as
-# many inliers as the full-size image gives).
+# still on a resampled image, whose finest details lose contrast, so that it keeps about the
+# keypoints the full-size image gives.
 _CONTRAST_THRESHOLD = 0.02
 _CONTRAST_THRESHOLD_RESAMPLED = 0.015
 # The search window also covers the predicted ROI footprint with this margin, up to this many
@@ -40,16 +40,9 @@ _MIN_SHRINK = 0.97
 # SIFT descriptor distances below the cap (unit-free; L2 of OpenCV's 512-normalised descriptors).
 _GUIDED_RADIUS_FACTOR = 2.0
 _GUIDED_MAX_DIST = 300.0
-# Floor of the residual scale when trimming (px): sub-pixel keypoint noise is about this.
-_MIN_RESIDUAL_SIGMA_PX = 0.3
-# Leave-one-out residuals below this are never trimmed (perspective within the ROI) (px).
-_LOO_MIN_PX = 1.5
 # The template is taken anew when the ROI's area has grown or shrunk by this factor.
 _REFRESH_AREA_RATIO = 1.5
 _REFRESH_INLIER_FRACTION = 0.4
-# AIC penalty per parameter beyond a similarity when the touched point lies outside the
-# inliers (extrapolating a shear or a perspective term fitted to noise is how it goes wrong).
-_EXTRAPOLATION_PENALTY = 5.0
 # With the arm's motion predicting where each template keypoint will be, descriptors are only
 # computed for window keypoints near one: the others cannot be its match. The radius follows
 # how far off the last prediction was (this factor of its worst inlier plus a pixel), within
@@ -68,10 +61,11 @@ _REUSE_SCALE_TOLERANCE = 0.1
 # inliers than this many times ``min_inliers`` (fine detail the half size loses), the frame is
 # searched again at full resolution, and the next few frames go straight to full resolution.
 # The half-resolution template is the smallest square (of the template's growth steps, up to
-# this one) with this many keypoints, or the last with the template's minimum: with 40, the
-# half-resolution pass fell short on 22 of 156 replay frames, with 60 on 8. It takes one SIFT
-# pass over the largest square, on the frame after each new template (the p99 frame; up to 2×
-# only, that pass is cheaper but 5 more frames go to full resolution).
+# this one) with this many keypoints, or the last with the template's minimum: more than the
+# full-resolution template needs, as fewer of them survive at half size and a pass that falls
+# short costs a second one at full resolution. It takes one SIFT pass over the largest square,
+# on the frame after each new template; a smaller largest square is cheaper to build but leaves
+# more frames to full resolution.
 _HALF_SCALE = 0.5
 _HALF_MIN_INLIERS_FACTOR = 2
 _HALF_MAX_GROWTH = 2.5
@@ -180,6 +174,25 @@ class _State:
     reference_inliers: dict[bool, int] = field(default_factory=dict)
     previous_good: TrackResult | None = None  # the good result before ``last_good``
     predicted_radius_px: float = _PREDICTED_RADIUS_MAX_PX
+
+
+@dataclass(frozen=True, eq=False)
+class _SearchPlan:
+    """One search of a frame for the template: where, against which copy, what is kept.
+
+    ``full_frame``: the re-detection, the whole frame against the coarse copy; ``half``: the
+    half-resolution copy (else the template at its own resolution). With ``predicted_px``
+    (where the template's keypoints should be, frame pixels) SIFT runs over the box they span
+    and keeps only keypoints within ``radius_px`` of one; ``cover`` is a rectangle searched as
+    well, every keypoint there kept for a new template.
+    """
+
+    window: tuple[int, int, int, int]
+    full_frame: bool = False
+    half: tuple[Template, cv2.FlannBasedMatcher] | None = None
+    predicted_px: np.ndarray | None = None
+    radius_px: float = _PREDICTED_RADIUS_MAX_PX
+    cover: tuple[int, int, int, int] | None = None
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -294,185 +307,6 @@ def _area(poly: np.ndarray) -> float:
     return 0.5 * abs(float(poly[:, 0] @ nxt[:, 1] - poly[:, 1] @ nxt[:, 0]))
 
 
-@dataclass(frozen=True)
-class _Moments:
-    """Sums over point pairs (x, y) → (u, v) that the small fits below are solved from: one
-    matrix product instead of a general solver per fit (they run several times a frame)."""
-
-    n: int
-    mean_src: tuple[float, float]
-    mean_dst: tuple[float, float]
-    sxx: float  # centred Σx², Σxy, Σy² of the sources
-    sxy: float
-    syy: float
-    sxu: float  # centred Σxu, Σxv, Σyu, Σyv
-    sxv: float
-    syu: float
-    syv: float
-
-    @classmethod
-    def of(cls, src: np.ndarray, dst: np.ndarray) -> _Moments:
-        n = len(src)
-        both = np.column_stack((src, dst))
-        mean = both.sum(axis=0) / n
-        centred = both - mean
-        m = centred.T @ centred
-        return cls(
-            n,
-            (float(mean[0]), float(mean[1])),
-            (float(mean[2]), float(mean[3])),
-            float(m[0, 0]),
-            float(m[0, 1]),
-            float(m[1, 1]),
-            float(m[0, 2]),
-            float(m[0, 3]),
-            float(m[1, 2]),
-            float(m[1, 3]),
-        )
-
-    def inverse_scatter(self) -> tuple[float, float, float] | None:
-        """(a, b, c) of the inverse source scatter [[a, b], [b, c]]; None when about collinear."""
-        det = self.sxx * self.syy - self.sxy * self.sxy
-        if det <= 1e-9 * max(self.sxx * self.syy, 1e-12):
-            return None
-        return self.syy / det, -self.sxy / det, self.sxx / det
-
-    def affine_linear(self) -> np.ndarray | None:
-        """The least-squares affine map's 2×2 part (None for about collinear sources)."""
-        inverse = self.inverse_scatter()
-        if inverse is None:
-            return None
-        a, b, c = inverse
-        # (dstᵀ·src)·scatter⁻¹ with dstᵀ·src = [[Σxu, Σyu], [Σxv, Σyv]].
-        return np.array(
-            [
-                [self.sxu * a + self.syu * b, self.sxu * b + self.syu * c],
-                [self.sxv * a + self.syv * b, self.sxv * b + self.syv * c],
-            ]
-        )
-
-
-def _fit_similarity(src: np.ndarray, dst: np.ndarray, m: _Moments | None = None) -> np.ndarray:
-    """Least-squares rotation, uniform scale and translation as a 3×3 matrix."""
-    m = _Moments.of(src, dst) if m is None else m
-    spread = m.sxx + m.syy
-    a = b = 0.0
-    if spread > 1e-12:
-        a = (m.sxu + m.syv) / spread
-        b = (m.sxv - m.syu) / spread
-    (xs, ys), (xd, yd) = m.mean_src, m.mean_dst
-    tx = xd - (a * xs - b * ys)
-    ty = yd - (b * xs + a * ys)
-    return np.array([[a, -b, tx], [b, a, ty], [0.0, 0.0, 1.0]])
-
-
-def _fit_affine(src: np.ndarray, dst: np.ndarray, m: _Moments | None = None) -> np.ndarray:
-    m = _Moments.of(src, dst) if m is None else m
-    linear = m.affine_linear()
-    if linear is None:
-        design = np.column_stack([src, np.ones(len(src))])
-        coeffs, *_ = np.linalg.lstsq(design, dst, rcond=None)
-        return np.vstack([coeffs.T, [0.0, 0.0, 1.0]])
-    shift = np.asarray(m.mean_dst) - linear @ np.asarray(m.mean_src)
-    return np.array([[*linear[0], shift[0]], [*linear[1], shift[1]], [0.0, 0.0, 1.0]])
-
-
-def _select_model(
-    src: np.ndarray, dst: np.ndarray, homography: np.ndarray, anchor: np.ndarray
-) -> np.ndarray:
-    """The simplest of similarity / affine / homography that explains the inliers.
-
-    A few clustered inliers leave the extra parameters fitted to noise and the ROI corners swing
-    by tens of pixels. An information criterion (AIC on the residuals) keeps parameters only
-    when the data need them; when ``anchor`` (the touched point, in template coordinates)
-    lies outside the inliers' spread, the richer models extrapolate and must earn more.
-    """
-    n = len(src)
-    if n < 3:
-        return homography
-    if n >= 4:
-        refit, _ = cv2.findHomography(src.reshape(-1, 1, 2), dst.reshape(-1, 1, 2), 0)
-        if refit is not None:
-            homography = refit
-    moments = _Moments.of(src, dst)
-    candidates = [(_fit_similarity(src, dst, moments), 4)]
-    if n >= 6:
-        candidates += [(_fit_affine(src, dst, moments), 6), (homography, 8)]
-    extra = _EXTRAPOLATION_PENALTY if _outside(moments, anchor) else 0.0
-    floor = 1e-6 * n  # exact data: do not reward fitting nothing
-    best, best_aic = homography, math.inf
-    for model, k in candidates:
-        proj = cv2.perspectiveTransform(src.reshape(-1, 1, 2), model).reshape(-1, 2)
-        rss = float(np.sum((proj - dst) ** 2))
-        aic = 2 * n * math.log(max(rss, floor) / (2 * n)) + 2 * k + extra * (k - 4)
-        if aic < best_aic:
-            best, best_aic = model, aic
-    return best
-
-
-def _outside(m: _Moments, anchor: np.ndarray) -> bool:
-    """Whether ``anchor`` lies beyond two standard deviations of the sources' spread."""
-    dof = max(m.n - 1, 1)
-    sxx, sxy, syy = m.sxx / dof + 1e-6, m.sxy / dof, m.syy / dof + 1e-6
-    rx, ry = float(anchor[0]) - m.mean_src[0], float(anchor[1]) - m.mean_src[1]
-    det = sxx * syy - sxy * sxy
-    return (syy * rx * rx - 2 * sxy * rx * ry + sxx * ry * ry) / det > 4.0
-
-
-def _loo_residuals(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """Leave-one-out residuals of an affine fit: each point against the fit of the others.
-
-    A wrong match far from the rest pulls the fit towards itself and hides its own residual;
-    left out, it shows (r / (1 − h) with h the point's leverage, 1/n + its Mahalanobis term).
-    """
-    m = _Moments.of(src, dst)
-    linear, inverse = m.affine_linear(), m.inverse_scatter()
-    if linear is None or inverse is None:
-        design = np.column_stack([src, np.ones(len(src))])
-        coeffs, *_ = np.linalg.lstsq(design, dst, rcond=None)
-        resid = np.linalg.norm(design @ coeffs - dst, axis=1)
-        gram_inv = np.linalg.pinv(design.T @ design)
-        leverage = np.einsum("ij,jk,ik->i", design, gram_inv, design)
-        return resid / np.maximum(1.0 - leverage, 1e-3)
-    sc = src - np.asarray(m.mean_src)
-    dc = dst - np.asarray(m.mean_dst)
-    gap = sc @ linear.T - dc
-    resid = np.sqrt(np.einsum("ij,ij->i", gap, gap))
-    a, b, c = inverse
-    x, y = sc[:, 0], sc[:, 1]
-    leverage = 1.0 / m.n + (a * x * x + 2 * b * x * y + c * y * y)
-    return resid / np.maximum(1.0 - leverage, 1e-3)
-
-
-def _fit_robust(
-    src: np.ndarray, dst: np.ndarray, homography: np.ndarray, tol_px: float, anchor: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Model and inlier mask after trimming matches the RANSAC tolerance let through.
-
-    A wrong match a few pixels off, far from the others, still passes a 3 px RANSAC gate and
-    tilts the fit; the residual scale (MAD) of the rest exposes it, leave-one-out residuals
-    expose the ones with leverage enough to hide.
-    """
-    mask = np.ones(len(src), dtype=bool)
-    if len(src) >= 8:
-        loo = _loo_residuals(src, dst)
-        sigma = max(_MIN_RESIDUAL_SIGMA_PX, 1.4826 * fast_median(loo))
-        trimmed = loo <= max(3.0 * sigma, _LOO_MIN_PX)
-        if trimmed.sum() >= 6:
-            mask = trimmed
-    model = homography
-    for _ in range(4):
-        model = _select_model(src[mask], dst[mask], homography, anchor)
-        proj = cv2.perspectiveTransform(src.reshape(-1, 1, 2), model).reshape(-1, 2)
-        res = np.linalg.norm(proj - dst, axis=1)
-        sigma = max(_MIN_RESIDUAL_SIGMA_PX, 1.4826 * fast_median(res[mask]))
-        new_mask = mask & (res <= min(tol_px, 3.0 * sigma))
-        if new_mask.sum() < 4 or np.array_equal(new_mask, mask):
-            break
-        mask = new_mask
-    return model, mask
-
-
 class SiftTracker:
     """Follows one touched target from frame to frame.
 
@@ -486,6 +320,10 @@ class SiftTracker:
     def __init__(self, vision: VisionConfig) -> None:
         self._vision = vision
         self._sift_side = vision.sift_max_side_px
+        # The state lock guards the results every call reads and writes, held only briefly. The
+        # path locks keep the calls that share a path's SIFT and FLANN objects apart (select
+        # and track; concurrent re-detections) without making a slow re-detection hold up
+        # the per-frame tracking.
         self._state_lock = threading.Lock()
         self._track_lock = threading.Lock()
         self._redetect_lock = threading.Lock()
@@ -762,13 +600,12 @@ class SiftTracker:
             if quick is not None:
                 result, found, predicted = quick[0], None, quick[1]
             else:
-                result, found = self._match(
-                    gray, window, self._track_sift, model, False, predicted, cover, radius
-                )
+                plan = _SearchPlan(window, predicted_px=predicted, radius_px=radius, cover=cover)
+                result, found = self._match(gray, model, self._track_sift, plan)
             if predicted is not None and not result.tracked:
                 # The prediction can be off (a jolt, a bad motion hint): the whole window
                 # before calling the target lost.
-                result, found = self._match(gray, window, self._track_sift, model, False)
+                result, found = self._match(gray, model, self._track_sift, _SearchPlan(window))
             refreshed = self._refresh(gray, model, result, found) if result.tracked else None
         self._store(epoch, result, only_if_lost=False, model=model)
         if predicted is not None and result.tracked:
@@ -800,9 +637,8 @@ class SiftTracker:
         predicted = self._predicted_keypoints(half[0], motion_hint_px)
         if predicted is None:
             return None
-        result, _ = self._match(
-            gray, window, self._track_sift, model, False, predicted, None, radius_px, half
-        )
+        plan = _SearchPlan(window, half=half, predicted_px=predicted, radius_px=radius_px)
+        result, _ = self._match(gray, model, self._track_sift, plan)
         enough = _HALF_MIN_INLIERS_FACTOR * self._vision.min_inliers
         if not result.tracked or result.quality.inliers < enough:
             # Fine detail this target needs: full resolution for a while before trying again.
@@ -921,7 +757,8 @@ class SiftTracker:
         if model is None:
             return TrackResult(quality=TrackQuality(tracked=False), full_frame=True)
         with self._redetect_lock:
-            result, _ = self._match(gray, (0, 0, width, height), self._redetect_sift, model, True)
+            plan = _SearchPlan((0, 0, width, height), full_frame=True)
+            result, _ = self._match(gray, model, self._redetect_sift, plan)
         if result.tracked:
             self._store(epoch, result, only_if_lost=True, model=model)
         return result
@@ -985,19 +822,12 @@ class SiftTracker:
         return t_idx, frame_pts[f_idx], np.linalg.norm(proj[t_idx] - frame_pts[f_idx], axis=1)
 
     def _match(
-        self,
-        gray: np.ndarray,
-        window: tuple[int, int, int, int],
-        sift: _Sift,
-        model: _Model,
-        full_frame: bool,
-        predicted_px: np.ndarray | None = None,
-        cover: tuple[int, int, int, int] | None = None,
-        radius_px: float = _PREDICTED_RADIUS_MAX_PX,
-        half: tuple[Template, cv2.FlannBasedMatcher] | None = None,
+        self, gray: np.ndarray, model: _Model, sift: _Sift, plan: _SearchPlan
     ) -> tuple[TrackResult, _Detections | None]:
-        """The target in ``window``, and (with ``cover``, a rectangle searched as well) every
-        keypoint SIFT found there; with ``half``, against that copy at its resolution."""
+        """The target where ``plan`` looks, and (with its ``cover``) every keypoint SIFT found
+        there; ``sift`` is the calling path's own detector."""
+        window, full_frame, half = plan.window, plan.full_frame, plan.half
+        predicted_px, cover, radius_px = plan.predicted_px, plan.cover, plan.radius_px
         if full_frame:
             template, matcher = self._coarse(model)
         elif half is not None:
@@ -1094,7 +924,7 @@ class SiftTracker:
             g_inl = g_miss <= self._vision.ransac_reproj_px
             if int(g_inl.sum()) > int(inl.sum()):
                 src, dst, tidx, inl = template.points_px[g_tidx], g_dst, g_tidx, g_inl
-        homography, keep = _fit_robust(
+        homography, keep = fit_robust(
             src[inl],
             dst[inl],
             homography,
