@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from wheelarm_sim.world import SHARED_KEY
 
 from wheelarm.app import App
 from wheelarm.clock import LockstepClock
@@ -26,7 +27,7 @@ class Sim:
 
     @property
     def world(self) -> Any:
-        return self.app.sim_world()
+        return self.app.context.shared[SHARED_KEY]
 
     def truth(self) -> dict[str, Any]:
         return self.world.truth()

@@ -404,14 +404,10 @@ class App:
         state = self.topics.joints.latest()
         return bool(state is not None and state.torque_on)
 
-    def sim_world(self) -> Any | None:
-        """The simulator's world when the sim drivers run, else None."""
-        return self.context.shared.get("sim_world")
-
     # status --------------------------------------------------------------------------------
 
     def status(self) -> dict[str, Any]:
-        """The /api/status body (DESIGN.md §8), strict JSON (no NaN or infinity)."""
+        """The /api/status body (docs/design.md §8), strict JSON (no NaN or infinity)."""
         return _json_safe(self._status())
 
     def _status(self) -> dict[str, Any]:

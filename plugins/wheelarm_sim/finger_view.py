@@ -38,7 +38,7 @@ def _pixel(lens: Lens, p_cam: np.ndarray) -> np.ndarray:
     return np.asarray(uv, dtype=float).reshape(2)
 
 
-def _fixed(points: np.ndarray) -> np.ndarray:
+def _fixed(points: np.ndarray | float) -> np.ndarray:
     return np.round(np.asarray(points) * (1 << _SHIFT)).astype(np.int32)
 
 

@@ -22,13 +22,12 @@ from typing import Any
 from wheelarm.clock import RealClock
 from wheelarm.config import load_config
 from wheelarm.errors import ConfigError
+from wheelarm_sim.extension import WORLD_READY
 from wheelarm_sim.frame_share import FrameSlot
 from wheelarm_sim.remote_world import FRAME_CALLS, SERVED
 from wheelarm_sim.world import SimWorld
 
 log = logging.getLogger("wheelarm_sim.world_server")
-
-READY = "world: serving at "
 
 
 def serve_connection(world: SimWorld, conn: Connection, slots: set[FrameSlot]) -> None:
@@ -68,7 +67,7 @@ def serve(world: SimWorld, address: str) -> None:
     try:
         with Listener(address, family="AF_UNIX") as listener:
             os.chmod(address, 0o600)  # only this user's processes may drive the simulated arm
-            print(f"{READY}{address}", flush=True)
+            print(f"{WORLD_READY}{address}", flush=True)
             while True:
                 conn = listener.accept()
                 threading.Thread(

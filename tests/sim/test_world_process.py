@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from wheelarm_sim.drivers import SimArm, SimCamera, SimContactSensor
+from wheelarm_sim.extension import WORLD_READY as READY
 from wheelarm_sim.frame_share import SHM_DIR
 from wheelarm_sim.remote_world import RemoteWorld, WorldGoneError
-from wheelarm_sim.world_server import READY
 
 from wheelarm.clock import RealClock
 from wheelarm.config import ConfigError, load_config

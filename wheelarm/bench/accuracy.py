@@ -10,9 +10,10 @@ from typing import Any
 
 import numpy as np
 
+from wheelarm.bench.sim_drivers import start_sim_rig
 from wheelarm.clock import LockstepClock
 from wheelarm.config import Config
-from wheelarm.drivers import DriverContext, Frame, JointState, NoOptions, RangeReading
+from wheelarm.drivers import DriverContext, Frame, JointState, RangeReading
 from wheelarm.errors import TargetRejectedError
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
@@ -152,15 +153,9 @@ def run_accuracy_bench(
 
 
 async def _run(config: Config, n: int, plot_path: str | None, details: bool) -> dict[str, Any]:
-    from wheelarm_sim.drivers import SimArm, SimCamera, SimRangeSensor
-    from wheelarm_sim.world import SimWorld
-
     clock = LockstepClock()
-    context = DriverContext(clock=clock, config=config)
-    camera, sonar, arm = (cls(NoOptions(), context) for cls in (SimCamera, SimRangeSensor, SimArm))
-    for driver in (camera, sonar, arm):
-        await driver.start()
-    world = SimWorld.shared(context)
+    sim = await start_sim_rig(DriverContext(clock=clock, config=config))
+    camera, sonar, arm, world = sim.camera, sim.sonar, sim.arm, sim.world
     model = ArmModel.from_config(config.robot)
     frames: Topic[Frame] = Topic("frames")
     ranges: Topic[RangeReading] = Topic("ranges")

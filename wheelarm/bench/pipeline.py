@@ -18,9 +18,10 @@ import cv2
 import numpy as np
 
 from wheelarm.bench.accuracy import camera_ik, camera_task
+from wheelarm.bench.sim_drivers import start_sim_rig
 from wheelarm.clock import LockstepClock
 from wheelarm.config import Config
-from wheelarm.drivers import DriverContext, Frame, JointState, NoOptions, RangeReading
+from wheelarm.drivers import DriverContext, Frame, JointState, RangeReading
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
 from wheelarm.vision.pipeline import VisionPipeline
@@ -223,15 +224,9 @@ def _round_summary(result: dict[str, Any]) -> dict[str, Any]:
 
 async def record(config: Config) -> Recording:
     """Camera 35 cm from a button: touch it, sweep sideways (initialisation, scale), approach."""
-    from wheelarm_sim.drivers import SimArm, SimCamera, SimRangeSensor
-    from wheelarm_sim.world import SimWorld
-
     clock = LockstepClock()
-    context = DriverContext(clock=clock, config=config)
-    camera, sonar, arm = (cls(NoOptions(), context) for cls in (SimCamera, SimRangeSensor, SimArm))
-    for driver in (camera, sonar, arm):
-        await driver.start()
-    world = SimWorld.shared(context)
+    sim = await start_sim_rig(DriverContext(clock=clock, config=config))
+    camera, sonar, arm, world = sim.camera, sim.sonar, sim.arm, sim.world
     model = ArmModel.from_config(config.robot)
     truth = world.truth()
     normal = np.asarray(truth["wall"]["normal_base"], dtype=float)

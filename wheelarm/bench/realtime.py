@@ -1,6 +1,6 @@
 """Press trials on the wall clock: ``wheelarm run`` in a CPU budget, the simulated world outside.
 
-Each trial starts a world process (``python -m wheelarm_sim.world_server``) on one core and the
+Each trial starts the simulator's world process on one core and the
 app, as a user starts it, on another, held to ``cpu_budget`` of that core by a cgroup. The arm
 is placed and its finger calibrated as in the lockstep benchmark (same seeds, same panels);
 then the button is touched over the web API exactly as the GUI does, and the simulator's truth
@@ -41,6 +41,7 @@ from wheelarm.bench.task import (
     summarise,
 )
 from wheelarm.config import Config
+from wheelarm.extensions import load_simulator
 
 WORLD_CORE, APP_CORE = 0, 1  # the app's core is the one its budget is a fraction of
 TOKEN = "realtime-bench"
@@ -53,7 +54,6 @@ POLL_S = 0.25  # the bench reads the status this often (a phone's GUI does about
 EXIT_LIMIT_S = 10.0
 LOG_TAIL = 20  # lines of the app's log (requests left out) kept with a failed trial
 SERVING = re.compile(r"wheelarm: serving on port (\d+)")
-WORLD_READY = "world: serving at "
 FINAL_STATES = ("done", "aborted", "stopped", "fault")
 
 
@@ -161,22 +161,14 @@ def served_app(
     with tempfile.TemporaryDirectory(prefix="wheelarm-world-") as tmp:
         address = str(Path(tmp) / "world.sock")
         common = [*overrides, f"sim.seed={seed}", "sim.clock=realtime"]
+        simulator = load_simulator()
         world = ChildProcess(
-            [
-                sys.executable,
-                "-m",
-                "wheelarm_sim.world_server",
-                "--address",
-                address,
-                "--config",
-                config_path,
-                *_sets(common),
-            ],
+            simulator.world_process_argv(address, config_path, _sets(common)),
             preexec=(lambda: os.sched_setaffinity(0, {WORLD_CORE})) if budget else None,
         )
         app: ChildProcess | None = None
         try:
-            world.wait_for(re.compile(re.escape(WORLD_READY)), START_LIMIT_S, "the world")
+            world.wait_for(re.compile(re.escape(simulator.ready_line)), START_LIMIT_S, "the world")
             _place(address, prepared.start.q)
             finger = [round(float(v), 6) for v in prepared.finger_xyz_m]
             app = ChildProcess(
@@ -246,9 +238,7 @@ def realtime_trial(
 
 def _place(address: str, q: np.ndarray) -> None:
     """The arm where the trial starts, before the app sees it (as the user left it)."""
-    from wheelarm_sim.remote_world import RemoteWorld
-
-    world = RemoteWorld(address)
+    world = load_simulator().connect(address)
     try:
         world.set_joints(q)
     finally:

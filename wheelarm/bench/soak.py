@@ -23,6 +23,7 @@ from wheelarm.bench.task import (
 )
 from wheelarm.config import Config
 from wheelarm.errors import TargetRejectedError
+from wheelarm.extensions import load_simulator
 
 PRESS_BUDGET_S = 60.0  # from the touch until the press counts as timed out (clock seconds)
 BETWEEN_PRESSES_S = 1.0  # the user reads the result before the next touch
@@ -117,13 +118,11 @@ async def _lockstep_press(app: Any, prepared: PreparedTrial, index: int) -> dict
 async def _lockstep_soak(
     config: Config, presses: int, seed: int, progress: Callable[[dict[str, Any]], None]
 ) -> list[dict[str, Any]]:
-    from wheelarm_sim.world import SHARED_KEY
-
     from wheelarm.app import App
 
     prepared = await prepare(config, seed, "home", calibrate_finger=True)
     app = App(prepared.config, clock=prepared.clock, token="soak")
-    app.context.shared[SHARED_KEY] = prepared.world
+    load_simulator().attach(app.context.shared, prepared.world)
     await app.start()
     records = []
     try:

@@ -19,6 +19,7 @@ import numpy as np
 from wheelarm.clock import LockstepClock
 from wheelarm.config import Config
 from wheelarm.errors import TargetRejectedError
+from wheelarm.extensions import SimulatedWorld, load_simulator
 from wheelarm.kinematics import ArmModel
 from wheelarm.reach import solve_press_pose
 
@@ -181,7 +182,7 @@ def visible_targets(config: Config, truth: dict[str, Any], q: np.ndarray) -> lis
     return out
 
 
-def _plate_in_view(config: Config, world: Any) -> bool:
+def _plate_in_view(config: Config, world: SimulatedWorld) -> bool:
     """The plate centre is in the image: the user sees the panel, not just a corner of it."""
     wall = world.truth()["wall"]
     pixel = world.project(np.asarray([wall["point_base_m"]], dtype=float))[0]
@@ -245,7 +246,7 @@ class PreparedTrial:
     """A trial's arm before the touch: its calibrated config, start pose and buttons."""
 
     config: Config  # with the finger mount the calibration measured
-    world: Any  # the trial's lockstep world, the arm at the start pose
+    world: SimulatedWorld  # the trial's lockstep world, the arm at the start pose
     clock: LockstepClock
     start: StartPose
     targets: list[int]  # buttons in view there that the arm can press
@@ -262,11 +263,9 @@ async def prepare(
 ) -> PreparedTrial:
     """The trial's world, its finger calibrated (``wheelarm calibrate finger``) and the arm
     at its start pose: the same for the lockstep and the real-time benchmark."""
-    from wheelarm_sim.world import SimWorld
-
     config = trial_config(config, seed, calibrate_finger)
     clock = LockstepClock()
-    world = SimWorld(config, clock)
+    world = load_simulator().new_world(config, clock)
     correction_mm = None
     if calibrate_finger:
         config, correction_mm = await _calibrate_finger(config, clock, world)
@@ -283,9 +282,7 @@ def prepare_trial(config: Config, seed: int, calibrate_finger: bool = True) -> P
 async def _trial(
     config: Config, seed: int, budget_s: float, start_kind: StartKind, calibrate_finger: bool
 ) -> dict[str, Any]:
-    # The imports pull in the whole app; keep them out of the parent that only fans out trials.
-    from wheelarm_sim.world import SHARED_KEY
-
+    # The import pulls in the whole app; keep it out of the parent that only fans out trials.
     from wheelarm.app import App
 
     prepared = await prepare(config, seed, start_kind, calibrate_finger)
@@ -296,7 +293,7 @@ async def _trial(
     app = App(config, clock=clock, token="bench")
     # The drivers find this world: the app starts with the arm where the user left it, so the
     # map is built from that view (a teleport under a running tracker is no user's motion).
-    app.context.shared[SHARED_KEY] = world
+    load_simulator().attach(app.context.shared, world)
     await app.start()
     try:
         record = await _drive(app, prepared, seed, budget_s)
@@ -307,14 +304,14 @@ async def _trial(
 
 
 async def _calibrate_finger(
-    config: Config, clock: LockstepClock, world: Any
+    config: Config, clock: LockstepClock, world: SimulatedWorld
 ) -> tuple[Config, list[float]]:
     """``wheelarm calibrate finger`` on the trial's world; the config with the measured mount."""
-    from wheelarm_sim.world import SHARED_KEY
-
     from wheelarm.finger_calibration import calibrate_configured
 
-    job = asyncio.ensure_future(calibrate_configured(config, clock, {SHARED_KEY: world}))
+    shared: dict[str, Any] = {}
+    load_simulator().attach(shared, world)
+    job = asyncio.ensure_future(calibrate_configured(config, clock, shared))
     while not job.done():
         await clock.advance(STEP_S)
     calib = job.result()
@@ -329,7 +326,7 @@ async def _calibrate_finger(
 
 
 def _place_arm(
-    config: Config, world: Any, rng: np.random.Generator, kind: StartKind
+    config: Config, world: SimulatedWorld, rng: np.random.Generator, kind: StartKind
 ) -> tuple[StartPose, list[int]]:
     """Put the arm at a start pose that shows the panel and a button it can press."""
     q_home = np.asarray(config.sim.start_joints_rad, dtype=float)

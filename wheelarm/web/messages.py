@@ -63,16 +63,6 @@ class JogRequest(Message):
         return value
 
 
-class FaultRequest(Message):
-    kind: str
-    duration_s: Annotated[float, Field(gt=0, le=3600)] | None = None
-
-    @field_validator("duration_s", mode="before")
-    @classmethod
-    def _float(cls, value: object) -> object:
-        return float(value) if isinstance(value, int) and not isinstance(value, bool) else value
-
-
 def describe(exc: ValidationError) -> str:
     """One readable line for a rejected request."""
     parts = []

@@ -1,4 +1,4 @@
-"""The aiohttp application: routes of the web API (DESIGN.md §8) and its lifecycle."""
+"""The aiohttp application: routes of the web API (docs/design.md §8) and its lifecycle."""
 
 from __future__ import annotations
 
@@ -12,13 +12,12 @@ from pathlib import Path
 from typing import Any
 
 from aiohttp import web
-from pydantic import ValidationError
 
 from wheelarm.app import App
+from wheelarm.extensions import load_extensions
 from wheelarm.web.auth import make_auth_middleware
 from wheelarm.web.commands import Caller, CommandError
 from wheelarm.web.json_input import MAX_BODY_BYTES, BadInputError, parse_object
-from wheelarm.web.messages import FaultRequest, describe
 from wheelarm.web.overlays import FingerPathOverlay
 from wheelarm.web.stream import FrameEncoder, mjpeg_handler, snapshot_handler
 from wheelarm.web.ws import WebSocketHandler
@@ -128,36 +127,9 @@ def build_routes(web_app: web.Application) -> None:
     async def websocket(request: web.Request) -> web.StreamResponse:
         return await request.app[WS_KEY].handle(request)
 
-    @routes.get("/api/sim/truth")
-    async def sim_truth(request: web.Request) -> web.Response:
-        world = request.app[APP_KEY].sim_world()
-        if world is None:
-            return error("no simulator: the configured drivers are real hardware", 404)
-        return web.json_response(world.truth())
-
-    @routes.post("/api/sim/fault")
-    async def sim_fault(request: web.Request) -> web.Response:
-        world = request.app[APP_KEY].sim_world()
-        if world is None:
-            return error("no simulator: the configured drivers are real hardware", 404)
-        try:
-            req = FaultRequest.model_validate(await read_object(request))
-            world.inject_fault(req.kind, req.duration_s)
-        except ValidationError as exc:
-            return error(describe(exc), 400)
-        except ValueError as exc:
-            return error(str(exc), 400)
-        return web.json_response({"ok": True, "kind": req.kind, "duration_s": req.duration_s})
-
-    @routes.delete("/api/sim/fault")
-    async def sim_clear(request: web.Request) -> web.Response:
-        world = request.app[APP_KEY].sim_world()
-        if world is None:
-            return error("no simulator: the configured drivers are real hardware", 404)
-        world.clear_faults()
-        return web.json_response({"ok": True})
-
     web_app.add_routes(routes)
+    for extension in load_extensions():
+        web_app.add_routes(extension.web_routes(web_app[APP_KEY]))
     if static_dir().is_dir():
         web_app.router.add_static("/static/", static_dir(), show_index=False)
 
