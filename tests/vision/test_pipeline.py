@@ -19,23 +19,12 @@ from wheelarm.errors import TargetRejectedError
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
-from wheelarm.vision.pipeline import JointHistory, VisionPipeline, beam_foot
+from wheelarm.vision.pipeline import VisionPipeline, beam_foot
 from wheelarm.vision.scale import ScaleEstimator
 from wheelarm.vision.sift_tracker import TrackResult
 from wheelarm.vision.target import TargetEstimate
 
 CONFIG = Path(__file__).resolve().parents[2] / "config.yaml"
-
-
-def test_joint_history_interpolates_inside_its_window() -> None:
-    hist = JointHistory()
-    assert hist.at(0.0) is None
-    hist.add(JointState(np.zeros(5), 1.0, True))
-    hist.add(JointState(np.ones(5), 1.1, True))
-    hist.add(JointState(np.ones(5) * 5, 1.05, True))  # out of order: ignored
-    np.testing.assert_allclose(hist.at(1.025), np.full(5, 0.25))
-    np.testing.assert_allclose(hist.at(1.15), np.ones(5))  # just past the newest: held
-    assert hist.at(1.5) is None and hist.at(0.5) is None
 
 
 @pytest.mark.parametrize("tilt_deg", [0.0, 5.0, 15.0])

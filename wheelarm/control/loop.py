@@ -66,7 +66,7 @@ from wheelarm.control.pbvs import CameraTarget, GuardedMove, PbvsController, Pbv
 from wheelarm.control.servo import Limit, MotionStatus, ResolvedRate, ServoResult, Twist
 from wheelarm.drivers import ArmDriver, ContactDriver, ContactReading, Frame, JointState
 from wheelarm.errors import HardwareFaultError, WheelarmError
-from wheelarm.geometry import invert
+from wheelarm.joint_history import JointHistory, camera_motion
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
 
@@ -185,37 +185,6 @@ def too_hard(reading: ContactReading, max_force_n: float) -> str | None:
     return None
 
 
-class _JointHistory:
-    """Recent (stamp, q) pairs to find the joints at a past camera frame's capture time."""
-
-    def __init__(self, keep_s: float) -> None:
-        self.keep_s = keep_s
-        self._stamps: deque[float] = deque()
-        self._qs: deque[np.ndarray] = deque()
-
-    def add(self, stamp_s: float, q: np.ndarray) -> None:
-        if self._stamps and stamp_s <= self._stamps[-1]:
-            return
-        self._stamps.append(stamp_s)
-        self._qs.append(q.copy())
-        while self._stamps and self._stamps[0] < stamp_s - self.keep_s:
-            self._stamps.popleft()
-            self._qs.popleft()
-
-    def at(self, stamp_s: float) -> np.ndarray | None:
-        if not self._stamps:
-            return None
-        if stamp_s >= self._stamps[-1]:
-            return self._qs[-1]
-        if stamp_s <= self._stamps[0]:
-            return self._qs[0]
-        stamps = np.fromiter(self._stamps, float, len(self._stamps))
-        i = int(np.searchsorted(stamps, stamp_s))
-        t0, t1 = stamps[i - 1], stamps[i]
-        w = (stamp_s - t0) / (t1 - t0)
-        return (1.0 - w) * self._qs[i - 1] + w * self._qs[i]
-
-
 class ControlLoop:
     """The PBVS/control stage and the servo writer for one arm."""
 
@@ -273,7 +242,7 @@ class ControlLoop:
         self._move_done = False
         self._guard_triggered = False
         self._commands: Topic[_Command] = Topic("joint_command")
-        self._history = _JointHistory(_HISTORY_S)
+        self._history = JointHistory(keep_s=_HISTORY_S)
         self._periods: deque[float] = deque(maxlen=_JITTER_WINDOW)
         self._period_count = 0
         self._timing_cache: tuple[int, float, float] | None = None
@@ -511,7 +480,7 @@ class ControlLoop:
     def _cycle(self, state: JointState, report: _SourceReport) -> ServoResult:
         now = self.clock.now()
         q = np.asarray(state.positions_rad, dtype=float)
-        self._history.add(state.stamp_s, q)
+        self._history.add(state)
         dt = self.period_s
         powered = state.torque_on
         self._watch_contact(powered)
@@ -787,9 +756,7 @@ class ControlLoop:
         q_then = self._history.at(target.stamp_s)
         if q_then is None or np.array_equal(q_then, q_now):
             return position, normal
-        then = self.model.forward(q_then, "camera")
-        now = self.model.forward(q_now, "camera")
-        rel = invert(now) @ then
+        rel = camera_motion(self.model, q_then, q_now)
         return rel[:3, :3] @ position + rel[:3, 3], rel[:3, :3] @ normal
 
     def _finger_twist(self, q: np.ndarray) -> np.ndarray:

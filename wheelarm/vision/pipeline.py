@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import bisect
 import logging
 import math
 import threading
@@ -22,6 +21,7 @@ from wheelarm.drivers import Frame, JointState, RangeReading
 from wheelarm.errors import TargetRejectedError
 from wheelarm.geometry import invert
 from wheelarm.inline_executor import InlineExecutor
+from wheelarm.joint_history import JointHistory, camera_motion
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
 from wheelarm.vision.camera import project_points
@@ -46,6 +46,7 @@ _FRAME_HISTORY = 45
 _POSE_HISTORY = 90
 _GRAY_CACHE = 8
 _JOINT_HISTORY = 400
+_JOINT_HOLD_S = 0.1  # a stamp this far past either end still gets that end's joints (s)
 # Without a target estimate yet, the motion hint assumes the panel this far ahead (m).
 _DEFAULT_DEPTH_M = 0.35
 # The sonar footprint whose map points define the surface the echo came from (m), grown in
@@ -147,36 +148,6 @@ class VisionPace:
         return {"fps": self.fps, "latency_s": self.latency_s}
 
 
-class JointHistory:
-    """Recent joint states, interpolated to any stamp inside the window."""
-
-    def __init__(self, maxlen: int = _JOINT_HISTORY) -> None:
-        self._stamps: deque[float] = deque(maxlen=maxlen)
-        self._q: deque[np.ndarray] = deque(maxlen=maxlen)
-
-    def add(self, state: JointState) -> None:
-        if self._stamps and state.stamp_s <= self._stamps[-1]:
-            if state.stamp_s == self._stamps[-1]:
-                self._q[-1] = np.asarray(state.positions_rad, dtype=float)
-            return
-        self._stamps.append(state.stamp_s)
-        self._q.append(np.asarray(state.positions_rad, dtype=float))
-
-    def at(self, stamp_s: float) -> np.ndarray | None:
-        """Joint angles at ``stamp_s`` (clamped to the newest within 0.1 s), or None."""
-        if not self._stamps:
-            return None
-        stamps = list(self._stamps)
-        i = bisect.bisect_left(stamps, stamp_s)
-        if i == 0:
-            return self._q[0].copy() if stamps[0] - stamp_s <= 0.1 else None
-        if i >= len(stamps):
-            return self._q[-1].copy() if stamp_s - stamps[-1] <= 0.1 else None
-        t0, t1 = stamps[i - 1], stamps[i]
-        w = (stamp_s - t0) / (t1 - t0)
-        return (1.0 - w) * self._q[i - 1] + w * self._q[i]
-
-
 class VisionPipeline:
     """The vision half of DESIGN §2 as coroutines; heavy work goes through ``clock.run_blocking``.
 
@@ -231,7 +202,7 @@ class VisionPipeline:
         )
         self._layer_cache: tuple[np.ndarray | None, PanelLayers | None] = (None, None)
         self._sonar_in_camera = invert(self.arm.mounts["camera"]) @ self.arm.mounts["sonar"]
-        self._joint_history = JointHistory()
+        self._joint_history = JointHistory(_JOINT_HISTORY, hold_s=_JOINT_HOLD_S)
         self._frame_history: OrderedDict[int, Frame] = OrderedDict()
         self._grays: OrderedDict[int, np.ndarray] = OrderedDict()
         self._gray_lock = threading.Lock()
@@ -345,9 +316,7 @@ class VisionPipeline:
         q_now = self._joint_history.at(stamp_s)
         if q_then is None or q_now is None:
             return None
-        then = self.arm.forward(q_then, "camera")
-        now = self.arm.forward(q_now, "camera")
-        rel = invert(now) @ then
+        rel = camera_motion(self.arm, q_then, q_now)
         target = self.target_cam.latest()
         depth = float(target.position_cam_m[2]) if target is not None else _DEFAULT_DEPTH_M
         cam = self.config.camera_model
@@ -579,7 +548,7 @@ class VisionPipeline:
             return None
         q_then, q_now = self._joint_history.at(pose.stamp_s), self._joint_history.at(stamp_s)
         if pose.prior_camera_base is not None and q_then is not None and q_now is not None:
-            rel = invert(self.arm.forward(q_now, "camera")) @ self.arm.forward(q_then, "camera")
+            rel = camera_motion(self.arm, q_then, q_now)
             rel[:3, 3] *= units
             pose_cw = rel @ pose_cw
         surface = self._surface(pose, pose_cw, units)
