@@ -19,9 +19,10 @@ from wheelarm.errors import TargetRejectedError
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
-from wheelarm.vision.pipeline import VisionPipeline, beam_foot
+from wheelarm.vision.pipeline import VisionPipeline
 from wheelarm.vision.scale import ScaleEstimator
 from wheelarm.vision.sift_tracker import TrackResult
+from wheelarm.vision.sonar_footprint import beam_foot
 from wheelarm.vision.target import TargetEstimate
 
 CONFIG = Path(__file__).resolve().parents[2] / "config.yaml"

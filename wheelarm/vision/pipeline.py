@@ -9,7 +9,7 @@ import threading
 from collections import OrderedDict, deque
 from collections.abc import Callable, Coroutine
 from concurrent.futures import Executor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import cv2
@@ -19,14 +19,12 @@ from wheelarm.clock import Clock, wait_for
 from wheelarm.config import Config
 from wheelarm.drivers import Frame, JointState, RangeReading
 from wheelarm.errors import TargetRejectedError
-from wheelarm.geometry import invert
 from wheelarm.inline_executor import InlineExecutor
 from wheelarm.joint_history import JointHistory, camera_motion
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
 from wheelarm.vision.camera import project_points
 from wheelarm.vision.lk_corners import TrackedCorners
-from wheelarm.vision.panel_layers import PanelLayers, layer_at, panel_layers, surface_layer
 from wheelarm.vision.ptam.ptam import Ptam
 from wheelarm.vision.ptam.tracker import Quality
 from wheelarm.vision.rate import RateMeter
@@ -34,6 +32,7 @@ from wheelarm.vision.readiness import VisionReadiness
 from wheelarm.vision.scale import ScaleEstimator, ScaleStatus, Verdict
 from wheelarm.vision.sift_tracker import SiftTracker, TrackQuality, TrackResult, to_gray
 from wheelarm.vision.snap import snap_to_button
+from wheelarm.vision.sonar_footprint import SonarFootprint
 from wheelarm.vision.target import TargetEstimate, TargetEstimator
 from wheelarm.vision.triangulation import KeypointTriangulator
 
@@ -49,14 +48,6 @@ _JOINT_HISTORY = 400
 _JOINT_HOLD_S = 0.1  # a stamp this far past either end still gets that end's joints (s)
 # Without a target estimate yet, the motion hint assumes the panel this far ahead (m).
 _DEFAULT_DEPTH_M = 0.35
-# The sonar footprint whose map points define the surface the echo came from (m), grown in
-# these steps until it holds enough points (a sparse map has few right at the foot).
-_FOOT_RADIUS_M = 0.012
-_FOOT_GROWTH = (1.0, 1.5, 2.0, 3.0, 4.0)
-# Footprint corners are precise: layers this far apart (fraction of the depth) are told apart.
-_FOOTPRINT_TOL_REL = 0.004
-_FOOTPRINT_MIN_POINTS = 3
-_FOOTPRINT_WINDOW = 2.5
 # Keypoint ids per template version (a template has far fewer keypoints than this).
 _TEMPLATE_ID_STRIDE = 4096
 # Corners on the target are looked for this many layer radii around it.
@@ -200,8 +191,7 @@ class VisionPipeline:
         self.target_corners = TrackedCorners(
             config.camera_model, max_tracks=30, min_distance_px=3, min_interval_s=_CORNER_INTERVAL_S
         )
-        self._layer_cache: tuple[np.ndarray | None, PanelLayers | None] = (None, None)
-        self._sonar_in_camera = invert(self.arm.mounts["camera"]) @ self.arm.mounts["sonar"]
+        self.sonar_footprint = SonarFootprint.for_arm(config.camera_model, config.vision, self.arm)
         self._joint_history = JointHistory(_JOINT_HISTORY, hold_s=_JOINT_HOLD_S)
         self._frame_history: OrderedDict[int, Frame] = OrderedDict()
         self._grays: OrderedDict[int, np.ndarray] = OrderedDict()
@@ -472,41 +462,6 @@ class VisionPipeline:
             return None
         return best
 
-    def _layers(self, pose: CameraPose, points_cam: np.ndarray) -> PanelLayers | None:
-        """The panel's layers in the map frame, computed once per map snapshot."""
-        cached_points, cached = self._layer_cache
-        if cached_points is pose.points_map:
-            return cached
-        tol = self.config.vision.plane_inlier_rel * float(np.median(points_cam[:, 2]))
-        layers = None
-        if len(pose.points_map) >= self.config.vision.min_plane_points:
-            layers = panel_layers(pose.points_map, tol)
-        self._layer_cache = (pose.points_map, layers)
-        return layers
-
-    def _surface(
-        self, pose: CameraPose, pose_cw: np.ndarray, units: float
-    ) -> tuple[np.ndarray, PanelLayers, np.ndarray] | None:
-        """Map points, panel layers (camera frame, normal towards the camera) and the sonar
-        footprint on the dominant layer, for a camera at ``pose_cw``."""
-        pts = pose.points_map @ pose_cw[:3, :3].T + pose_cw[:3, 3]
-        if len(pts) == 0:
-            return None
-        layers_map = self._layers(pose, pts)
-        if layers_map is None:
-            return None
-        normal = pose_cw[:3, :3] @ layers_map.normal
-        offsets = layers_map.offsets - float(normal @ pose_cw[:3, 3])
-        dominant = int(np.argmax(layers_map.counts))
-        if offsets[dominant] < 0:
-            normal, offsets = -normal, -offsets
-        layers = replace(layers_map, normal=normal, offsets=offsets)
-        origin = self._sonar_in_camera[:3, 3] * units
-        axis = self._sonar_in_camera[:3, 2]
-        half_cone = math.radians(self.config.vision.sonar_cone_deg) / 2
-        foot = beam_foot(normal, float(offsets[dominant]), origin, axis, half_cone)
-        return None if foot is None else (pts, layers, foot)
-
     def _units(self, pose: CameraPose) -> float | None:
         units = self.scale_estimator.value or pose.units_per_m
         return units if units is not None and math.isfinite(units) and units > 0 else None
@@ -517,18 +472,11 @@ class VisionPipeline:
             return
         usable = pose.pose_cw is not None and pose.quality == "good"
         units = self._units(pose)
-        foot_px = None
-        half_px = 0.0
+        spot = None
         if usable and units is not None:
             assert pose.pose_cw is not None
-            surface = self._surface(pose, pose.pose_cw, units)
-            if surface is not None:
-                foot = surface[2]
-                pix = project_points(foot[None], self.config.camera_model)[0]
-                foot_px = (float(pix[0]), float(pix[1]))
-                # Corners are wanted within a few footprint radii of where the echo comes from.
-                half_px = _FOOTPRINT_WINDOW * _FOOT_RADIUS_M * units * self.config.camera_model.fx
-                half_px /= float(foot[2])
+            spot = self.sonar_footprint.corner_window(pose.points_map, pose.pose_cw, units)
+        foot_px, half_px = spot if spot is not None else (None, 0.0)
         gray = self._gray(frame)
         pose_cw = pose.pose_cw if usable else None
         self.footprint.update(gray, pose_cw, foot_px, half_px, frame.stamp_s)
@@ -551,24 +499,7 @@ class VisionPipeline:
             rel = camera_motion(self.arm, q_then, q_now)
             rel[:3, 3] *= units
             pose_cw = rel @ pose_cw
-        surface = self._surface(pose, pose_cw, units)
-        if surface is None:
-            return None
-        pts, layers, foot = surface
-        local = self.footprint.points()
-        if len(local):
-            local_cam = local @ pose_cw[:3, :3].T + pose_cw[:3, 3]
-            tol = _FOOTPRINT_TOL_REL * float(foot[2])
-            for growth in _FOOT_GROWTH[:3]:
-                radius = _FOOT_RADIUS_M * growth * units
-                layer = surface_layer(local_cam, layers.normal, foot, radius, tol)
-                if layer is not None and layer.n_points >= _FOOTPRINT_MIN_POINTS:
-                    return layers.normal, layer.offset
-        for growth in _FOOT_GROWTH:
-            k = layer_at(layers, pts, foot, _FOOT_RADIUS_M * growth * units)
-            if k is not None:
-                return layers.normal, float(layers.offsets[k])
-        return None
+        return self.sonar_footprint.echo(pose.points_map, pose_cw, units, self.footprint)
 
     async def _target_stage(self) -> None:
         version = self.target_px.version
@@ -822,26 +753,3 @@ class VisionPipeline:
 
 def _lost() -> TrackResult:
     return TrackResult(quality=TrackQuality(tracked=False))
-
-
-def beam_foot(
-    normal: np.ndarray, offset: float, origin: np.ndarray, axis: np.ndarray, half_cone_rad: float
-) -> np.ndarray | None:
-    """Where the echo comes from: the nearest point of the plane n·X + offset = 0 (n towards
-    the camera) inside the beam cone."""
-    n_away = -normal
-    cos_inc = float(np.clip(n_away @ axis, -1.0, 1.0))
-    if cos_inc <= 0:
-        return None
-    incidence = math.acos(cos_inc)
-    if incidence <= half_cone_rad:
-        direction = n_away
-    else:
-        toward = n_away - axis * cos_inc
-        toward /= max(float(np.linalg.norm(toward)), 1e-12)
-        direction = axis * math.cos(half_cone_rad) + toward * math.sin(half_cone_rad)
-    denom = float(normal @ direction)
-    if abs(denom) < 1e-9:
-        return None
-    t = -(float(normal @ origin) + offset) / denom
-    return origin + t * direction if t > 0 else None
