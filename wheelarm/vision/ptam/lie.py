@@ -1,10 +1,10 @@
-"""SE(3) logarithm, left updates and vectorised projection Jacobians for pose optimisation."""
+"""SE(3) logarithm, rotation angles and vectorised projection Jacobians for pose optimisation."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from wheelarm.geometry import se3_exp, skew, so3_log
+from wheelarm.geometry import skew, so3_log
 
 
 def so3_log_fast(rot: np.ndarray) -> np.ndarray:
@@ -31,11 +31,6 @@ def se3_log(pose: np.ndarray) -> np.ndarray:
     coef = (1.0 - half * np.cos(half) / np.sin(half)) / (theta * theta)
     v_inv = np.eye(3) - 0.5 * k + coef * (k @ k)
     return np.concatenate((v_inv @ t, omega))
-
-
-def left_update(pose: np.ndarray, twist: np.ndarray) -> np.ndarray:
-    """exp(twist) · pose: a perturbation expressed in the pose's output (camera) frame."""
-    return se3_exp(twist) @ pose
 
 
 def rotation_angle(rot: np.ndarray) -> float:

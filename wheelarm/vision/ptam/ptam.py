@@ -31,7 +31,7 @@ from wheelarm.vision.ptam.initializer import Initializer, InitialMap
 from wheelarm.vision.ptam.lie import camera_centre, se3_log
 from wheelarm.vision.ptam.map import MapSnapshot, MapStore, similarity_pose_cw
 from wheelarm.vision.ptam.mapmaker import KeyFrameCandidate, MapMaker, initial_snapshot
-from wheelarm.vision.ptam.mapper import Mapper, MapperStats
+from wheelarm.vision.ptam.mapper import Mapper
 from wheelarm.vision.ptam.relocaliser import Relocaliser
 from wheelarm.vision.ptam.tracker import Quality, Tracker, TrackOutcome
 
@@ -388,11 +388,6 @@ class Ptam:
         """Map units per metre estimated from the arm's kinematics (None if unknown)."""
         snap = self._store.current()
         return None if snap is None else snap.units_per_m
-
-    @property
-    def mapper_stats(self) -> MapperStats:
-        """Counts of keyframes added and global adjustments run / aborted by the mapper."""
-        return self._mapper.stats
 
     @property
     def mapper_error(self) -> BaseException | None:
