@@ -123,7 +123,7 @@ class Relocaliser:
         good &= dist[:, 0] < 64
         if int(good.sum()) < self.min_inliers:
             return None
-        ids = kf.reloc_ids[nidx[good, 0]]
+        ids = kf.reloc_ids[nidx[good, 0].astype(np.intp)]
         where = np.searchsorted(snap.point_ids, ids)
         where = np.clip(where, 0, max(snap.n_points - 1, 0))
         alive = snap.point_ids[where] == ids
