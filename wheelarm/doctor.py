@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol, TypeVar, runtime_checkable
+from dataclasses import dataclass
+from typing import Any, Literal, TypeVar
 
 from wheelarm.clock import Clock, wait_for
 from wheelarm.command_clock import command_clock
@@ -18,6 +18,8 @@ from wheelarm.drivers import (
     DriverContext,
     Kind,
     RangeDriver,
+    ServoReport,
+    SupportsServoReports,
     create_driver,
     load_driver_class,
 )
@@ -39,25 +41,6 @@ class CheckResult:
     @property
     def ok(self) -> bool:
         return self.status != "fail"
-
-
-@dataclass
-class ServoReport:
-    """What an arm driver with servos on a bus reports about one of them."""
-
-    name: str
-    reachable: bool
-    position_rad: float | None = None
-    temperature_c: float | None = None
-    voltage_v: float | None = None
-    problems: list[str] = field(default_factory=list)
-
-
-@runtime_checkable
-class SupportsServoReports(Protocol):
-    """Arm drivers that can ping and probe each servo (the serial bus drivers)."""
-
-    async def servo_reports(self) -> list[ServoReport]: ...
 
 
 class _Probe:

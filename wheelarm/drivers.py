@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from importlib import metadata
 from types import TracebackType
-from typing import TYPE_CHECKING, Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -142,45 +143,71 @@ class Driver:
         await self.stop()
 
 
-class CameraDriver(Driver):
+class CameraDriver(Driver, ABC):
     """Delivers the newest frame; ``next_frame`` waits for one newer than ``after_seq``."""
 
+    @abstractmethod
     async def next_frame(self, after_seq: int = -1) -> Frame:
         raise NotImplementedError
 
 
-class RangeDriver(Driver):
+class RangeDriver(Driver, ABC):
     """Ultrasonic range sensor; ``read`` waits for the next measurement."""
 
+    @abstractmethod
     async def read(self) -> RangeReading:
         raise NotImplementedError
 
 
-class ContactDriver(Driver):
+class ContactDriver(Driver, ABC):
     """Finger tip force sensor; ``read`` returns the current value without waiting long."""
 
+    @abstractmethod
     async def read(self) -> ContactReading:
         raise NotImplementedError
 
 
-class ArmDriver(Driver):
+class ArmDriver(Driver, ABC):
     """Servo arm with position feedback."""
 
     capabilities: ArmCapabilities = ArmCapabilities(n_joints=5)
 
+    @abstractmethod
     async def read_state(self) -> JointState:
         raise NotImplementedError
 
+    @abstractmethod
     async def command_velocity(self, qdot_rps: np.ndarray) -> None:
         """Joint velocities to hold until the next command (the writer sends them each cycle)."""
         raise NotImplementedError
 
+    @abstractmethod
     async def set_torque(self, on: bool) -> None:
         raise NotImplementedError
 
+    @abstractmethod
     def emergency_stop(self) -> None:
         """Hold position now; synchronous and safe to call from anywhere, any thread."""
         raise NotImplementedError
+
+
+@dataclass
+class ServoReport:
+    """What an arm driver with servos on a bus reports about one of them."""
+
+    name: str
+    reachable: bool
+    position_rad: float | None = None
+    temperature_c: float | None = None
+    voltage_v: float | None = None
+    problems: list[str] = field(default_factory=list)
+
+
+@runtime_checkable
+class SupportsServoReports(Protocol):
+    """Arm drivers that can ping and probe each servo (the serial bus drivers)."""
+
+    async def servo_reports(self) -> list[ServoReport]: ...
 
 
 BASES: dict[Kind, type[Driver]] = {

@@ -12,8 +12,14 @@ from typing import ClassVar, Protocol, TypeVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from wheelarm.doctor import ServoReport
-from wheelarm.drivers import ArmCapabilities, ArmDriver, DriverContext, Health, JointState
+from wheelarm.drivers import (
+    ArmCapabilities,
+    ArmDriver,
+    DriverContext,
+    Health,
+    JointState,
+    ServoReport,
+)
 from wheelarm.errors import ConfigError, HardwareFaultError
 from wheelarm_rpi.errors import BusError, ServoHardwareError
 from wheelarm_rpi.servo_joints import JointMap, ServoJointOptions

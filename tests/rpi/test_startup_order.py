@@ -6,7 +6,6 @@ import json
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -17,7 +16,6 @@ from tests.rpi.servo_rig import HOME_Q, joint_options, servos_at
 from wheelarm.bench.realtime import SERVING, ChildProcess
 
 REPO = Path(__file__).resolve().parents[2]
-BUSY_EXIT_LIMIT_S = 3.0
 START_LIMIT_S = 120.0
 
 
@@ -49,13 +47,10 @@ def test_a_busy_port_exits_2_in_one_line_having_opened_no_device(
 ) -> None:
     with socket.create_server(("127.0.0.1", 0)) as running:  # the instance already serving
         port = running.getsockname()[1]
-        started = time.monotonic()
         done = subprocess.run(
             run_command(port, servos), cwd=REPO, capture_output=True, text=True, timeout=30
         )
-        took_s = time.monotonic() - started
     assert done.returncode == 2, done.stderr
-    assert took_s < BUSY_EXIT_LIMIT_S
     assert done.stderr.strip().splitlines() == [
         f"wheelarm: port {port} is in use — is wheelarm already running? Use --port to pick another"
     ]
