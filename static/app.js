@@ -366,7 +366,7 @@ class Gui {
     }
   }
 
-  /** Camera-frame jog: x right, y down, z forward (DESIGN.md §4), normalised and speed-scaled. */
+  /** Camera-frame jog: x right, y down, z forward (docs/design.md §4), normalised and speed-scaled. */
   jogVector() {
     const s = this.speed;
     const t = this.translate.value;

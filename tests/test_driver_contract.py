@@ -1,4 +1,4 @@
-"""Every registered driver of every kind honours the driver contract of DESIGN.md §6."""
+"""Every registered driver of every kind honours the driver contract of docs/design.md §6."""
 
 from __future__ import annotations
 

@@ -27,14 +27,6 @@ def rpy_to_matrix(rpy: np.ndarray | tuple[float, float, float]) -> np.ndarray:
     return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
 
 
-def matrix_to_rpy(rot: np.ndarray) -> np.ndarray:
-    """Inverse of ``rpy_to_matrix`` (pitch in [-pi/2, pi/2])."""
-    pitch = -np.arcsin(np.clip(rot[2, 0], -1.0, 1.0))
-    roll = np.arctan2(rot[2, 1], rot[2, 2])
-    yaw = np.arctan2(rot[1, 0], rot[0, 0])
-    return np.array([roll, pitch, yaw])
-
-
 def make_pose(rot: np.ndarray, xyz: np.ndarray | tuple[float, float, float]) -> np.ndarray:
     pose = np.eye(4)
     pose[:3, :3] = rot

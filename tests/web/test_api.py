@@ -1,4 +1,4 @@
-"""The web API of DESIGN.md §8 on the simulated app: auth, status, commands, stream, sim."""
+"""The web API of docs/design.md §8 on the simulated app: auth, status, commands, stream, sim."""
 
 from __future__ import annotations
 
