@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 import numpy as np
+from pydantic import BaseModel
 
 from wheelarm.errors import WheelarmError
 
@@ -19,6 +21,7 @@ if TYPE_CHECKING:
     from wheelarm.config import Config
 
 EXTENSION_GROUP = "wheelarm.extensions"
+M = TypeVar("M", bound=BaseModel)
 
 
 class SimulatorMissingError(WheelarmError):
@@ -53,8 +56,20 @@ class RemoteWorld(Protocol):
     def close(self) -> None: ...
 
 
+@dataclass(frozen=True)
+class WorldSetup:
+    """What the benchmarks need to know of a simulated world's configuration."""
+
+    camera_fps: float
+    home_joints_rad: tuple[float, ...]  # where the arm starts in a new world
+
+
 class Extension:
     """A plugin's surface in the core, registered under the ``wheelarm.extensions`` group."""
+
+    def config_sections(self) -> Mapping[str, type[BaseModel]]:
+        """Config sections this plugin validates, each a subclass of the core's section model."""
+        return {}
 
     def web_routes(self, app: App) -> Sequence[web.AbstractRouteDef]:
         """Routes the web server adds for this plugin (behind the same pairing token)."""
@@ -67,6 +82,14 @@ class Simulator(Extension, ABC):
     @abstractmethod
     def new_world(self, config: Config, clock: Clock) -> SimulatedWorld:
         """A world for ``config`` on ``clock``, for drivers to share once attached."""
+
+    @abstractmethod
+    def setup(self, config: Config) -> WorldSetup:
+        """The world ``config`` describes, as far as the benchmarks need to know it."""
+
+    @abstractmethod
+    def draw_finger(self, config: Config) -> None:
+        """Make worlds built from ``config`` draw the finger into the camera image."""
 
     @abstractmethod
     def attach(self, shared: dict[str, Any], world: SimulatedWorld) -> None:
@@ -109,3 +132,14 @@ def load_simulator() -> Simulator:
     raise SimulatorMissingError(
         "no simulator is installed: benchmarks need the simulator plugin (wheelarm_sim)"
     )
+
+
+def config_section(name: str, base: type[M]) -> type[M]:
+    """The model a plugin registered for config section ``name``, else the core's ``base``."""
+    for extension in load_extensions():
+        model = extension.config_sections().get(name)
+        if model is not None:
+            if not issubclass(model, base):
+                raise TypeError(f"the {name!r} section model does not extend {base.__name__}")
+            return model
+    return base

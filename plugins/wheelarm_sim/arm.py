@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 
-from wheelarm.config import SimConfig
 from wheelarm.geometry import make_pose, rpy_to_matrix
 from wheelarm.kinematics import ArmModel
+from wheelarm_sim.sim_config import SimConfig
 
 
 def perturbed_model(nominal: ArmModel, sim: SimConfig, rng: np.random.Generator) -> ArmModel:

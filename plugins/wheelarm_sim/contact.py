@@ -6,8 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from wheelarm.config import SimConfig
 from wheelarm_sim.scene import Button, Scene
+from wheelarm_sim.sim_config import SimConfig
 
 COLLISION_CLEARANCE_M = 0.01  # camera/flange body closer than this to the wall is a collision
 FINGER_OVERTRAVEL_M = 0.005  # finger deeper than the button travel plus this is a collision

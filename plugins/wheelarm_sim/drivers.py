@@ -23,6 +23,7 @@ from wheelarm.drivers import (
 )
 from wheelarm.errors import HardwareFaultError
 from wheelarm_sim.remote_world import RemoteWorld
+from wheelarm_sim.sim_config import sim_config
 from wheelarm_sim.world import SHARED_KEY, SimWorld
 
 World = SimWorld | RemoteWorld
@@ -45,7 +46,7 @@ class _SimDriver:
         if SHARED_KEY not in shared:
             # Building the world takes ~0.1 s of CPU: off the loop. Drivers starting together
             # may both build one; the first stored wins (same seed, same world).
-            address = self.context.config.sim.world
+            address = sim_config(self.context.config).world
             built: World
             if address is None:
                 built = await self.context.clock.run_blocking(

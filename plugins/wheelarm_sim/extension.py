@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Annotated, Any
 
 from aiohttp import web
-from pydantic import Field, ValidationError, field_validator
+from pydantic import BaseModel, Field, ValidationError, field_validator
 
-from wheelarm.extensions import RemoteWorld, SimulatedWorld, Simulator
+from wheelarm.extensions import RemoteWorld, SimulatedWorld, Simulator, WorldSetup
 from wheelarm.web.messages import Message, describe
+from wheelarm_sim.sim_config import sim_config
 
 if TYPE_CHECKING:
     from wheelarm.app import App
@@ -36,6 +37,11 @@ class FaultRequest(Message):
 
 class SimExtension(Simulator):
     """Registered as the ``sim`` entry point of ``wheelarm.extensions``."""
+
+    def config_sections(self) -> Mapping[str, type[BaseModel]]:
+        from wheelarm_sim.sim_config import SimConfig
+
+        return {"sim": SimConfig}
 
     def web_routes(self, app: App) -> Sequence[web.AbstractRouteDef]:
         # The server's own helpers: the same body limits and error shape as every route.
@@ -84,6 +90,13 @@ class SimExtension(Simulator):
         from wheelarm_sim.world import SimWorld
 
         return SimWorld(config, clock)
+
+    def setup(self, config: Config) -> WorldSetup:
+        sim = sim_config(config)
+        return WorldSetup(sim.camera_fps, tuple(float(q) for q in sim.start_joints_rad))
+
+    def draw_finger(self, config: Config) -> None:
+        sim_config(config).render_finger = True
 
     def attach(self, shared: dict[str, Any], world: SimulatedWorld) -> None:
         from wheelarm_sim.world import SHARED_KEY

@@ -21,6 +21,7 @@ from wheelarm_sim.faults import FaultBoard
 from wheelarm_sim.finger_view import finger_overlay
 from wheelarm_sim.render import Lens, Renderer, max_ray_r2, motion_blur, project
 from wheelarm_sim.scene import Scene, build_scene, test_pattern_scene
+from wheelarm_sim.sim_config import sim_config
 from wheelarm_sim.sonar import measure, true_echo
 from wheelarm_sim.textures import panel_texture, wall_texture
 
@@ -68,7 +69,7 @@ class SimWorld:
 
     def __init__(self, config: Config, clock: Clock) -> None:
         self.config = config
-        self.sim = sim = config.sim
+        self.sim = sim = sim_config(config)
         self.clock = clock
         self.seed = sim.seed
         self._lock = threading.RLock()

@@ -394,7 +394,7 @@ def app_cpu(config: Config, config_path: str, overrides: Sequence[str]) -> dict[
         "idle_cpu": record["idle_cpu"],
         # From the touch to the task's end the vision tracks the button in every frame.
         "tracking_cpu_per_video_s": record.get("app_cpu"),
-        "camera_fps": config.sim.camera_fps,
+        "camera_fps": load_simulator().setup(config).camera_fps,
         "vision_fps": record.get("vision_fps"),
         "trial": {k: record.get(k) for k in ("seed", "outcome", "time_s", "reason")},
     }

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TypeVar
 
 from wheelarm.drivers import (
     ArmDriver,
@@ -19,8 +18,6 @@ from wheelarm.extensions import SimulatedWorld, load_simulator
 
 SIM_DRIVER = "sim"  # the simulator's entry point name in every driver group
 
-D = TypeVar("D", bound=Driver)
-
 
 @dataclass(frozen=True)
 class SimRig:
@@ -32,18 +29,21 @@ class SimRig:
     world: SimulatedWorld
 
 
-def _sim_driver(kind: Kind, base: type[D], context: DriverContext) -> D:
-    driver = load_driver_class(kind, SIM_DRIVER)(NoOptions(), context)
-    if not isinstance(driver, base):
-        raise TypeError(f"the {SIM_DRIVER!r} {kind} driver is not a {base.__name__}")
-    return driver
+def _sim_driver(kind: Kind, context: DriverContext) -> Driver:
+    return load_driver_class(kind, SIM_DRIVER)(NoOptions(), context)
 
 
 async def start_sim_rig(context: DriverContext) -> SimRig:
     """The sim camera, sonar and arm started on ``context``; the world the first one built."""
-    camera = _sim_driver("camera", CameraDriver, context)
-    sonar = _sim_driver("range", RangeDriver, context)
-    arm = _sim_driver("arm", ArmDriver, context)
+    camera = _sim_driver("camera", context)
+    sonar = _sim_driver("range", context)
+    arm = _sim_driver("arm", context)
+    if not (
+        isinstance(camera, CameraDriver)
+        and isinstance(sonar, RangeDriver)
+        and isinstance(arm, ArmDriver)
+    ):
+        raise TypeError(f"the {SIM_DRIVER!r} drivers are not a camera, a range sensor and an arm")
     for driver in (camera, sonar, arm):
         await driver.start()
     world = load_simulator().world_in(context.shared)

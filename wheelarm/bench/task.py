@@ -196,7 +196,8 @@ def trial_config(config: Config, seed: int, calibrate_finger: bool = True) -> Co
     cfg = config.model_copy(deep=True)
     cfg.sim.seed = seed
     cfg.sim.clock = "lockstep"
-    cfg.sim.render_finger = cfg.sim.render_finger or calibrate_finger
+    if calibrate_finger:
+        load_simulator().draw_finger(cfg)
     return cfg
 
 
@@ -289,7 +290,7 @@ async def _trial(
     config, clock, world = prepared.config, prepared.clock, prepared.world
     # The world recorded its first frame's pose at creation, before the arm was placed: let a
     # few frame periods pass so the camera's first frame is one taken from the start pose.
-    await clock.advance(PLACED_FRAMES / config.sim.camera_fps)
+    await clock.advance(PLACED_FRAMES / load_simulator().setup(config).camera_fps)
     app = App(config, clock=clock, token="bench")
     # The drivers find this world: the app starts with the arm where the user left it, so the
     # map is built from that view (a teleport under a running tracker is no user's motion).
@@ -329,7 +330,7 @@ def _place_arm(
     config: Config, world: SimulatedWorld, rng: np.random.Generator, kind: StartKind
 ) -> tuple[StartPose, list[int]]:
     """Put the arm at a start pose that shows the panel and a button it can press."""
-    q_home = np.asarray(config.sim.start_joints_rad, dtype=float)
+    q_home = np.asarray(load_simulator().setup(config).home_joints_rad, dtype=float)
     truth = world.truth()
     if kind == "home":
         targets = visible_targets(config, truth, q_home)
