@@ -27,6 +27,7 @@ from wheelarm_sim.sim_config import sim_config
 from wheelarm_sim.world import SHARED_KEY, SimWorld
 
 World = SimWorld | RemoteWorld
+_BUS_TIMEOUT = "servo bus timeout: no status packet for {what}"
 
 
 class _SimDriver:
@@ -167,14 +168,18 @@ class SimArm(_SimDriver, ArmDriver):
 
     def _check_bus(self, what: str) -> None:
         if self.world.fault_active("bus_timeout"):
-            raise HardwareFaultError(f"servo bus timeout: no status packet for {what}")
+            raise HardwareFaultError(_BUS_TIMEOUT.format(what=what))
 
     async def read_state(self) -> JointState:
-        stall_s = self.world.take_host_stall()
-        if stall_s is not None:
+        # One call per read (a world process's every call costs the app CPU), as a bus driver
+        # makes one sync read per cycle.
+        stall_s, bus_down, state = self.world.arm_feedback()
+        while stall_s is not None:
             await self._stall_host(stall_s)
-        self._check_bus("present position")
-        q, qdot, torque_on, stamp = self.world.joint_state()
+            stall_s, bus_down, state = self.world.arm_feedback()
+        if bus_down or state is None:
+            raise HardwareFaultError(_BUS_TIMEOUT.format(what="present position"))
+        q, qdot, torque_on, stamp = state
         return JointState(q, stamp, torque_on, qdot)
 
     async def command_velocity(self, qdot_rps: np.ndarray) -> None:
@@ -182,8 +187,8 @@ class SimArm(_SimDriver, ArmDriver):
         n = self.world.n_joints
         if qdot.shape != (n,) or not np.all(np.isfinite(qdot)):
             raise ValueError(f"expected {n} finite joint velocities (rad/s), got {qdot_rps!r}")
-        self._check_bus("goal velocity")
-        self.world.command_velocity(qdot)
+        if not self.world.command_velocity(qdot):
+            raise HardwareFaultError(_BUS_TIMEOUT.format(what="goal velocity"))
 
     async def set_torque(self, on: bool) -> None:
         self._check_bus("torque enable")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 import threading
 import time
 from multiprocessing.connection import Client, Connection
@@ -12,12 +13,13 @@ import numpy as np
 from wheelarm.drivers import Frame
 from wheelarm.errors import HardwareFaultError
 from wheelarm_sim.frame_share import FrameReader
-from wheelarm_sim.world import FsrReading
+from wheelarm_sim.world import ArmFeedback, FsrReading, sample_index_at, sample_time
 
 # What a client may call on the world process's SimWorld; nothing else is served.
 SERVED = frozenset(
     {
         "advance",
+        "arm_feedback",
         "camera_frozen",
         "cached_frame",
         "clear_faults",
@@ -49,6 +51,7 @@ SERVED = frozenset(
         "warm_renderer",
     }
 )
+PICKLE_PROTOCOL = pickle.HIGHEST_PROTOCOL
 # Calls whose Frame comes back through the connection's shared memory slot.
 FRAME_CALLS = frozenset({"cached_frame", "render_frame"})
 # Errors that cross the socket as themselves; any other arrives as a RuntimeError.
@@ -57,6 +60,20 @@ ERRORS: dict[str, type[Exception]] = {
     "TypeError": TypeError,
     "HardwareFaultError": HardwareFaultError,
 }
+
+
+def _floats(values: np.ndarray | list[float]) -> list[float]:
+    """Arrays cross the socket as lists: pickling a small ndarray costs ten times as much."""
+    return [float(v) for v in np.asarray(values, dtype=float).ravel()]
+
+
+def plain(value: Any) -> Any:
+    """A reply with its arrays as lists (see ``_floats``); tuples and lists looked into."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple | list):
+        return type(value)(plain(v) for v in value)
+    return value
 
 
 class WorldGoneError(HardwareFaultError):
@@ -79,6 +96,9 @@ class RemoteWorld:
         info = self.info()
         self.n_joints: int = int(info["n_joints"])
         self.coast_s: float = float(info["coast_s"])
+        # The ping schedule is fixed at the world's start: reckoned here, not asked per ping.
+        self._t0_s = float(info["t0_s"])
+        self._sonar_hz = float(info["sonar_hz"])
 
     def _connection(self) -> Connection:
         conn: Connection | None = getattr(self._local, "conn", None)
@@ -97,8 +117,11 @@ class RemoteWorld:
     def call(self, name: str, *args: Any) -> Any:
         conn = self._connection()
         try:
-            conn.send((name, args))
-            ok, value = conn.recv()
+            # Plain pickle on raw bytes: Connection.send builds a new pickler (and copies the
+            # reducer table) per message, which at hundreds of calls a second is most of the
+            # app's cost of talking to the world.
+            conn.send_bytes(pickle.dumps((name, args), PICKLE_PROTOCOL))
+            ok, value = pickle.loads(conn.recv_bytes())
         except (OSError, EOFError) as exc:
             self._local.conn = None
             raise WorldGoneError(f"the simulated world process went away: {exc}") from exc
@@ -157,10 +180,10 @@ class RemoteWorld:
         self.call("set_finger_visible", visible)
 
     def sonar_sample_index_at(self, t_s: float) -> int:
-        return int(self.call("sonar_sample_index_at", t_s))
+        return sample_index_at(t_s, self._t0_s, self._sonar_hz)
 
     def sonar_sample_time(self, k: int) -> float:
-        return float(self.call("sonar_sample_time", k))
+        return sample_time(k, self._t0_s, self._sonar_hz)
 
     def sonar_reading(self, k: int) -> tuple[float | None, str]:
         distance, status = self.call("sonar_reading", k)
@@ -172,13 +195,20 @@ class RemoteWorld:
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray, bool, float]:
         q, qdot, torque_on, stamp = self.call("joint_state")
-        return q, qdot, bool(torque_on), float(stamp)
+        return np.asarray(q, dtype=float), np.asarray(qdot, dtype=float), bool(torque_on), stamp
 
-    def command_velocity(self, qdot_rps: np.ndarray) -> None:
-        self.call("command_velocity", np.asarray(qdot_rps, dtype=float))
+    def arm_feedback(self) -> ArmFeedback:
+        stall_s, bus_down, state = self.call("arm_feedback")
+        if state is not None:
+            q, qdot, torque_on, stamp = state
+            state = (np.asarray(q, dtype=float), np.asarray(qdot, dtype=float), torque_on, stamp)
+        return stall_s, bus_down, state
+
+    def command_velocity(self, qdot_rps: np.ndarray | list[float]) -> bool:
+        return bool(self.call("command_velocity", _floats(qdot_rps)))
 
     def set_goal_positions(self, q_rad: np.ndarray | list[float]) -> None:
-        self.call("set_goal_positions", np.asarray(q_rad, dtype=float))
+        self.call("set_goal_positions", _floats(q_rad))
 
     def set_torque(self, on: bool) -> None:
         self.call("set_torque", on)
@@ -190,11 +220,10 @@ class RemoteWorld:
         self.call("emergency_stop")
 
     def set_joints(self, q_rad: np.ndarray | list[float]) -> None:
-        self.call("set_joints", np.asarray(q_rad, dtype=float))
+        self.call("set_joints", _floats(q_rad))
 
     def true_joints(self) -> np.ndarray:
-        q: np.ndarray = self.call("true_joints")
-        return q
+        return np.asarray(self.call("true_joints"), dtype=float)
 
     def true_force_n(self) -> float:
         return float(self.call("true_force_n"))

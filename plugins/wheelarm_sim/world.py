@@ -29,6 +29,8 @@ if TYPE_CHECKING:
     from wheelarm.clock import Clock
 
 SHARED_KEY = "sim_world"
+# (host stall s, bus down, joint state (positions, velocities, torque on, stamp)): see arm_feedback
+ArmFeedback = tuple[float | None, bool, tuple[np.ndarray, np.ndarray, bool, float] | None]
 
 # Independent random streams, keyed (seed, stream, index) so that nothing one sensor draws can
 # shift what another one sees.
@@ -57,6 +59,16 @@ class FsrReading:
     force: float
     force_n: float
     contact: bool
+
+
+def sample_index_at(t_s: float, t0_s: float, rate_hz: float) -> int:
+    """The newest sample (frame, ping) of a stream at ``rate_hz`` from ``t0_s`` by ``t_s``."""
+    return max(0, math.floor((t_s - t0_s) * rate_hz + 1e-9))
+
+
+def sample_time(k: int, t0_s: float, rate_hz: float) -> float:
+    """When sample ``k`` of a stream at ``rate_hz`` from ``t0_s`` is taken."""
+    return t0_s + k / rate_hz
 
 
 class SimWorld:
@@ -249,7 +261,12 @@ class SimWorld:
 
     def info(self) -> dict[str, Any]:
         """What a driver needs to know about the world before it calls it."""
-        return {"n_joints": self.n_joints, "coast_s": self.coast_s}
+        return {
+            "n_joints": self.n_joints,
+            "coast_s": self.coast_s,
+            "t0_s": self.t0_s,
+            "sonar_hz": self.sim.sonar_hz,
+        }
 
     def torque_on(self) -> bool:
         with self._lock:
@@ -263,12 +280,28 @@ class SimWorld:
             self._touch = self.contact.touch(self._finger_position())
             self._next_contact_n = self._n + 1
 
-    def command_velocity(self, qdot_rps: np.ndarray) -> None:
+    def command_velocity(self, qdot_rps: np.ndarray | list[float]) -> bool:
+        """Send joint velocities to the servos; False (nothing sent) while the bus is down."""
         with self._lock:
             self.advance()
             if self.faults.active("bus_timeout", self.now()):
-                return
+                return False
             self.servo.set_command(np.asarray(qdot_rps, dtype=float))
+            return True
+
+    def arm_feedback(self) -> ArmFeedback:
+        """The arm driver's read of the bus in one call: (host stall, bus down, joint state).
+
+        A pending host stall comes alone (the driver serves it, then reads again); a bus that
+        is down returns no state, as a servo that sends no status packet.
+        """
+        with self._lock:
+            stall_s = self.take_host_stall()
+            if stall_s is not None:
+                return stall_s, False, None
+            if self.faults.active("bus_timeout", self.now()):
+                return None, True, None
+            return None, False, self.joint_state()
 
     def set_goal_positions(self, q_rad: np.ndarray | list[float]) -> None:
         """Position-mode servos (an emulated bus's goals): goal = clamped q, velocity command 0."""
@@ -372,7 +405,7 @@ class SimWorld:
 
     def frame_index_at(self, t_s: float) -> int:
         """The newest frame whose capture time is not after ``t_s``."""
-        return max(0, math.floor((t_s - self.t0_s) * self.sim.camera_fps + 1e-9))
+        return sample_index_at(t_s, self.t0_s, self.sim.camera_fps)
 
     def frame_time(self, k: int) -> float:
         return self._frame_time(k)
@@ -422,10 +455,10 @@ class SimWorld:
     # -- sonar ----------------------------------------------------------------------------
 
     def sonar_sample_index_at(self, t_s: float) -> int:
-        return max(0, math.floor((t_s - self.t0_s) * self.sim.sonar_hz + 1e-9))
+        return sample_index_at(t_s, self.t0_s, self.sim.sonar_hz)
 
     def sonar_sample_time(self, k: int) -> float:
-        return self.t0_s + k / self.sim.sonar_hz
+        return sample_time(k, self.t0_s, self.sim.sonar_hz)
 
     def sonar_reading(self, k: int) -> tuple[float | None, str]:
         """Ping ``k``, measured with the arm where it is now (call at the ping's time)."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import pickle
 import signal
 import sys
 import threading
@@ -24,7 +25,7 @@ from wheelarm.config import load_config
 from wheelarm.errors import ConfigError
 from wheelarm_sim.extension import WORLD_READY
 from wheelarm_sim.frame_share import FrameSlot
-from wheelarm_sim.remote_world import FRAME_CALLS, SERVED
+from wheelarm_sim.remote_world import FRAME_CALLS, PICKLE_PROTOCOL, SERVED, plain
 from wheelarm_sim.world import SimWorld
 
 log = logging.getLogger("wheelarm_sim.world_server")
@@ -38,7 +39,7 @@ def serve_connection(world: SimWorld, conn: Connection, slots: set[FrameSlot]) -
         try:
             while True:
                 try:
-                    name, args = conn.recv()
+                    name, args = pickle.loads(conn.recv_bytes())
                 except (EOFError, OSError):
                     return
                 try:
@@ -47,11 +48,11 @@ def serve_connection(world: SimWorld, conn: Connection, slots: set[FrameSlot]) -
                     value = getattr(world, name)(*args)
                     if name in FRAME_CALLS:
                         value = slot.describe(value)
-                    reply: tuple[bool, Any] = (True, value)
+                    reply: tuple[bool, Any] = (True, plain(value))
                 except Exception as exc:  # the caller gets it; the world goes on
                     reply = (False, (type(exc).__name__, str(exc)))
                 try:
-                    conn.send(reply)
+                    conn.send_bytes(pickle.dumps(reply, PICKLE_PROTOCOL))
                 except (OSError, EOFError):
                     return
         finally:
