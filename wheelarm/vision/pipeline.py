@@ -140,7 +140,7 @@ class VisionPace:
 
 
 class VisionPipeline:
-    """The vision half of DESIGN §2 as coroutines; heavy work goes through ``clock.run_blocking``.
+    """The vision half of docs/design.md §2 as coroutines; heavy work through ``run_blocking``.
 
     Inputs are the app's ``frames``, ``ranges`` and ``joints`` topics. Outputs:
     ``target_px`` (:class:`TargetPixel`), ``camera_pose`` (:class:`CameraPose`), ``scale``

@@ -27,7 +27,7 @@ def estimate_scale(
     sigma_visual: float,
     sigma_metric: float,
 ) -> float:
-    """Maximum-likelihood λ with visual ≈ λ·metric, both noisy (eq. 4, closed form of DESIGN §10).
+    """Maximum-likelihood λ with visual ≈ λ·metric, both noisy (eq. 4; docs/design.md §10).
 
     ``visual`` and ``metric`` are paired samples (any shape, e.g. (n,) distances or (n, 3)
     displacements); ``sigma_visual`` is in map units, ``sigma_metric`` in metres.
@@ -43,8 +43,9 @@ def estimate_scale(
     s_xy = sigma_visual * sigma_metric * float(x @ y)
     if s_xy == 0.0:
         raise ValueError("visual and metric samples are uncorrelated; λ is undefined")
-    # DESIGN §10 writes sign(s_xy)·√…; that picks the likelihood's maximum when s_xy < 0, so the
-    # root is always added. The two algebraically equal forms avoid cancellation on either side.
+    # The original contract wrote sign(s_xy)·√…; that picks the likelihood's maximum only when
+    # s_xy > 0, so the root is always added (docs/design.md §10). The two algebraically equal
+    # forms avoid cancellation on either side.
     diff = s_xx - s_yy
     root = math.sqrt(diff * diff + 4.0 * s_xy * s_xy)
     k = sigma_metric / sigma_visual
