@@ -43,8 +43,8 @@ def estimate_scale(
     s_xy = sigma_visual * sigma_metric * float(x @ y)
     if s_xy == 0.0:
         raise ValueError("visual and metric samples are uncorrelated; λ is undefined")
-    # The original contract wrote sign(s_xy)·√…; that picks the likelihood's maximum only when
-    # s_xy > 0, so the root is always added (docs/design.md §10). The two algebraically equal
+    # The original contract wrote sign(s_xy)·√…; the likelihood's maximum when s_xy < 0 needs
+    # the root added too, so it always is (docs/design.md §10). The two algebraically equal
     # forms avoid cancellation on either side.
     diff = s_xx - s_yy
     root = math.sqrt(diff * diff + 4.0 * s_xy * s_xy)
