@@ -42,6 +42,7 @@ class DoubleState:
     # The motion layer's last cycle (/api/status motion.motion); None: no cycle yet (null).
     motion: str | None = "ok"
     motion_mode: str = "hold"
+    vision_fps: float | None = 15.0
     buttons_px: list[tuple[float, float]] = field(
         default_factory=lambda: [(160.0, 120.0), (320.0, 240.0), (480.0, 360.0)]
     )
@@ -168,6 +169,7 @@ class ProtocolDouble:
             "contact": {"force": 0.0, "force_n": 0.0, "contact": False},
             "fault": s.fault,
             "motion": self._motion(),
+            "vision": {"fps": s.vision_fps, "latency_s": None},
             "last_task": s.last_task,
             "frame_seq": s.seq,
             "controller_id": s.controller_id,
