@@ -2,8 +2,11 @@
 
 export const TASK_STATES = new Set(["selecting", "mapping", "approaching", "pressing", "retracting"]);
 
+// "Tap a button" alone could mean a button on this screen: the words say which one.
+export const READY_WORDS = "Ready: tap a button in the picture.";
+
 const STATE_WORDS = {
-  idle: "Ready: tap the button to press.",
+  idle: READY_WORDS,
   jogging: "Moving the camera.",
   selecting: "Locking on to the button…",
   mapping: "Measuring the wall…",
@@ -12,7 +15,7 @@ const STATE_WORDS = {
   retracting: "Moving the arm back…",
   done: "Done.",
   aborted: "Gave up on the press.",
-  stopped: "Stopped. Tap a button to go on.",
+  stopped: "Stopped. To go on, tap a button in the picture.",
   fault: "Problem: the arm is halted.",
 };
 
@@ -31,13 +34,13 @@ const MOTION_WORDS = {
   joint_bound: "A joint is at its limit: move another way",
   unpowered: "Arm is off (power)",
   contact: "The finger touches something: it will not go further that way — move it back",
-  waiting_for_vision: "Waiting for the camera's view of the button",
+  waiting_for_vision: "Waiting for the camera to catch up",
 };
 
-const SONAR_WORDS = {
-  no_echo: "Distance sensor: no echo",
-  out_of_range: "Distance sensor: out of range",
-  stale: "Distance sensor: no new readings",
+const SONAR_TROUBLE = {
+  no_echo: "no echo",
+  out_of_range: "out of range",
+  stale: "no new readings",
 };
 
 function cm(metres) {
@@ -54,12 +57,13 @@ export function headline(status) {
     else text = `Gave up on the press${last.reason ? `: ${last.reason}` : ""}.`;
   }
   if (status.state === "fault" && status.fault) text = `Problem: ${status.fault}. The arm is halted.`;
-  // An approach that waits for (or is slowed by) the vision is not simply "moving".
+  if (status.state === "mapping") text = mappingWords(status);
+  // A press that waits for (or is slowed by) the vision is not simply "moving".
   const verdict = status.motion?.motion;
-  if (status.state === "approaching" && verdict === "waiting_for_vision") {
-    text = "Waiting for the camera's view of the button…";
-  } else if (status.state === "approaching" && verdict === "slow_vision") {
-    text = `Moving slowly to the button: the vision is slow${visionRate(status)}…`;
+  if (TASK_STATES.has(status.state) && verdict === "waiting_for_vision") {
+    text = "Waiting for the camera to catch up…";
+  } else if (TASK_STATES.has(status.state) && verdict === "slow_vision") {
+    text = `Vision is slow${visionRate(status)}: moving slowly…`;
   }
   const backoff = status.motion?.mode === "backoff" ? status.motion.backoff : null;
   if (backoff) text = `Problem: ${backoff}. Backing the finger off…`;
@@ -68,6 +72,17 @@ export function headline(status) {
   if (status.state === "jogging" && motion) text = `${motion}.`;
   if (saysPowerOff(status)) text = "The arm is off: tap “Arm” to switch it on.";
   return text;
+}
+
+/** Mapping waits for the distance sensor's readings before it trusts the map's size. */
+function mappingWords(status) {
+  const trouble = SONAR_TROUBLE[status.range_status];
+  if (trouble) return `Waiting for the distance sensor: ${trouble}…`;
+  const scale = status.scale;
+  if (status.map?.quality === "good" && scale && scale.converged !== true) {
+    return "Waiting for the distance sensor to measure the wall…";
+  }
+  return STATE_WORDS.mapping;
 }
 
 function saysPowerOff(status) {
@@ -99,13 +114,13 @@ export function details(status) {
   const motion = motionWords(status);
   const paced = ["slow_vision", "waiting_for_vision"].includes(status.motion?.motion);
   const inHeadline =
-    status.state === "jogging" || saysPowerOff(status) || (status.state === "approaching" && paced);
+    status.state === "jogging" || saysPowerOff(status) || (TASK_STATES.has(status.state) && paced);
   if (motion && !inHeadline) out.push(motion);
   const target = distanceM(status);
   if (target !== null) out.push(`Target ${cm(target)} away`);
   else if (typeof status.range_m === "number") out.push(`Wall ${cm(status.range_m)} away`);
-  const sonar = SONAR_WORDS[status.range_status];
-  if (sonar) out.push(sonar);
+  const trouble = SONAR_TROUBLE[status.range_status];
+  if (trouble && status.state !== "mapping") out.push(`Distance sensor: ${trouble}`);
   if (TASK_STATES.has(status.state)) {
     out.push(status.target?.tracking ? "Target tracked" : "Target not in sight");
   }

@@ -593,7 +593,7 @@ def test_status_line_says_why_a_jog_slows_or_stops(phone: Phone, double: Protoco
     assert _status_text(phone, "joint is at its limit").startswith("A joint is at its limit")
     # Released: the deadman's stale command is the normal rest, nothing to explain.
     double.s.state, double.s.motion = "idle", "stale_command"
-    assert _status_text(phone, "Ready") == "Ready: tap the button to press."
+    assert _status_text(phone, "Ready") == "Ready: tap a button in the picture."
     text = phone.page.inner_text("[data-testid=status]")
     assert "limit" not in text and "stretched" not in text and "Arm is off" not in text
 
@@ -613,7 +613,7 @@ def test_motion_limits_during_a_press_and_power_loss_are_said_once(
     assert "Arm is off (power)" not in phone.page.inner_text("[data-testid=status]"), main
     # Before the control loop's first cycle motion is null: no words, no script error.
     double.s.powered, double.s.motion = True, None
-    assert _status_text(phone, "Ready") == "Ready: tap the button to press."
+    assert _status_text(phone, "Ready") == "Ready: tap a button in the picture."
     assert phone.js_errors == []
 
 
@@ -628,3 +628,31 @@ def test_no_script_errors(phone: Phone) -> None:
     phone.page.wait_for_selector("[data-testid=confirm]:not([disabled])")
     phone.page.click("[data-testid=cancel]")
     assert phone.js_errors == []
+
+
+# issue 18: words that cannot be misread ------------------------------------------------------
+
+
+def test_the_status_says_when_the_arm_waits_instead_of_moving(
+    phone: Phone, double: ProtocolDouble
+) -> None:
+    double.s.state, double.s.camera_m = "approaching", [0.01, -0.02, 0.22]
+    double.s.motion_mode, double.s.motion = "pbvs", "waiting_for_vision"
+    assert _status_text(phone, "catch up") == "Waiting for the camera to catch up…"
+    double.s.motion, double.s.vision_fps = "slow_vision", 6.2
+    assert _status_text(phone, "slow") == "Vision is slow (6 frames/s): moving slowly…"
+    text = phone.page.inner_text("[data-testid=status]")
+    assert "Moving to the button" not in text and text.count("Vision is slow") == 1
+    double.s.motion = "ok"
+    assert _status_text(phone, "Moving") == "Moving to the button…"
+    # Mapping waits for the distance sensor: its trouble, or the scale it still measures.
+    double.s.state, double.s.motion_mode, double.s.motion = "mapping", "guarded", "ok"
+    double.s.range_status = "no_echo"
+    assert _status_text(phone, "sensor") == "Waiting for the distance sensor: no echo…"
+    assert phone.page.inner_text("[data-testid=status]").count("no echo") == 1
+    double.s.range_status = "ok"
+    double.s.scale_samples, double.s.scale_converged = 2, False
+    main = _status_text(phone, "measure the wall")
+    assert main == "Waiting for the distance sensor to measure the wall…"
+    double.s.scale_samples, double.s.scale_converged = 9, True
+    assert _status_text(phone, "Measuring") == "Measuring the wall…"
