@@ -1,9 +1,13 @@
-// The phone GUI: wires the live view, joysticks, buttons and status to the wheelarm server.
+// The phone GUI: wires the live view, joysticks, keys, buttons and status to the wheelarm server.
 
 import { Connection } from "./connection.js";
 import { Joystick } from "./joystick.js";
+import { KeyJog } from "./keyboard.js";
+import { Notice } from "./notice.js";
 import { forgetToken, storeToken, takeToken, tokenFromText } from "./pairing.js";
-import { TASK_STATES, details, headline } from "./status.js";
+import { PowerOffQuestion } from "./power_question.js";
+import { SpeedChoice } from "./speed.js";
+import { READY_WORDS, TASK_STATES, details, headline } from "./status.js";
 import { LiveView } from "./video.js";
 
 const JOG_PERIOD_MS = 50; // 20 Hz while a stick is held; the server deadman is 0.3 s
@@ -12,8 +16,7 @@ const TAP_MAX_MS = 2000;
 const PREVIEW_WAIT_MS = 2000; // no answer by then: offer the raw tap point (a later answer still counts)
 const POWER_WAIT_MS = 4000;
 const STATUS_STALE_MS = 2000;
-const TOAST_MS = 4000;
-const SPEED_KEY = "wheelarm.speed";
+const ENDED_STATES = new Set(["done", "aborted", "stopped"]);
 
 const $ = (id) => document.getElementById(id);
 
@@ -22,20 +25,10 @@ function setText(el, text) {
   if (el.textContent !== text) el.textContent = text;
 }
 
-function loadSpeed() {
-  try {
-    return Number(localStorage.getItem(SPEED_KEY)) || 0.5;
-  } catch {
-    return 0.5;
-  }
-}
-
-function saveSpeed(speed) {
-  try {
-    localStorage.setItem(SPEED_KEY, String(speed));
-  } catch {
-    // storage disabled: the choice lasts for this page only
-  }
+/** What identifies one ended press (or STOP) in the status, so a new choice can put it aside. */
+function outcomeKey(status) {
+  if (!status || !ENDED_STATES.has(status.state)) return null;
+  return `${status.state} ${JSON.stringify(status.last_task ?? null)}`;
 }
 
 class Gui {
@@ -51,10 +44,9 @@ class Gui {
     this.previewTimer = null;
     this.powerWanted = null;
     this.powerTimer = null;
-    this.toastTimer = null;
     this.jogTimer = null;
     this.lastJogMs = 0;
-    this.speed = loadSpeed();
+    this.outcomeSetAside = null; // outcomeKey of the ended press a later choice put aside
 
     this.view = new LiveView(
       $("video"),
@@ -62,6 +54,16 @@ class Gui {
       $("frame-label"),
       $("no-image"),
       $("no-image-why"),
+      $("no-image-age"),
+    );
+    this.notice = new Notice($("notice"), $("status"));
+    this.speed = new SpeedChoice($("speed"));
+    this.question = new PowerOffQuestion(
+      $("power-off"),
+      $("power-off-yes"),
+      $("power-off-no"),
+      $("power"),
+      () => this.setPower(false),
     );
     this.translate = new Joystick(
       $("joystick-translate"),
@@ -72,6 +74,9 @@ class Gui {
       $("joystick-rotate"),
       (_, active) => this.onStick(active),
       () => this.mayJog(),
+    );
+    this.keys = new KeyJog({ translate: this.translate, rotate: this.rotate }, (target) =>
+      this.keysJogAt(target),
     );
     this.conn = new Connection({
       token,
@@ -102,9 +107,6 @@ class Gui {
         if (!this.controller) this.releaseSticks();
         break;
       case "status":
-        if (TASK_STATES.has(this.status?.state) && !TASK_STATES.has(msg.state)) {
-          this.toast(headline(msg)); // the outcome of a press is worth saying out loud
-        }
         this.status = msg;
         this.statusAtMs = performance.now();
         if (msg.you !== undefined) this.clientId = msg.you;
@@ -130,7 +132,7 @@ class Gui {
         this.clearPreview();
         break;
       case "error":
-        this.toast(msg.message || "The arm refused that command.");
+        this.notify(msg.message || "The arm refused that command.");
         if (msg.command === "target") this.clearPreview();
         if (msg.command === "power") this.powerWanted = null;
         if (msg.command === "jog") this.releaseSticks(); // refused: stop streaming, say it once
@@ -185,7 +187,7 @@ class Gui {
       });
       if (!r.ok) {
         const err = await r.json().catch(() => ({}));
-        this.toast(err.error || `The arm refused (${r.status}).`);
+        this.notify(err.error || `The arm refused (${r.status}).`);
       }
       return r.ok;
     } catch {
@@ -200,7 +202,7 @@ class Gui {
       this.post(path, body);
       return true;
     }
-    this.toast("Not connected to the arm.");
+    this.notify("Not connected to the arm.");
     return false;
   }
 
@@ -211,22 +213,27 @@ class Gui {
     // pointerdown is the earliest event; click covers keyboards and switch access. STOP twice is harmless.
     stop.addEventListener("pointerdown", () => this.stop());
     stop.addEventListener("click", () => this.stop());
+    // Space would click only on its release: STOP goes on the press, as its pointerdown does.
+    stop.addEventListener("keydown", (e) => {
+      if (e.key === " " && !e.repeat) this.stop();
+    });
+    // Escape is STOP from anywhere on the page: no need to find the button first.
+    document.addEventListener("keydown", (e) => {
+      if (e.key === "Escape" && !e.repeat && $("pairing").hidden) {
+        e.preventDefault();
+        this.stop();
+      }
+    });
     $("power").addEventListener("click", () => this.togglePower());
     $("confirm").addEventListener("click", () => this.confirm());
     $("cancel").addEventListener("click", () => this.cancel());
     $("takeover").addEventListener("click", () => this.conn.send({ type: "takeover" }));
-    for (const btn of document.querySelectorAll(".speed-btn")) {
-      btn.addEventListener("click", () => {
-        this.speed = Number(btn.dataset.speed);
-        saveSpeed(this.speed);
-        this.render();
-      });
-    }
   }
 
   stop() {
     this.releaseSticks();
     this.clearPreview();
+    this.question.close();
     this.conn.send({ type: "stop" });
     this.post("/api/stop", {}, true); // second path: the socket may be half dead
     $("stop").classList.add("sent");
@@ -236,13 +243,19 @@ class Gui {
   togglePower() {
     if (!this.mayControl()) return;
     const on = !(this.status?.powered ?? false);
+    if (on) this.setPower(true);
+    else if (!this.question.open) this.question.ask();
+  }
+
+  setPower(on) {
+    if (!this.mayControl()) return;
     if (!this.command({ type: "power", on }, "/api/power", { on })) return;
     this.powerWanted = on;
     clearTimeout(this.powerTimer);
     this.powerTimer = setTimeout(() => {
       if (this.powerWanted === on) {
         this.powerWanted = null;
-        this.toast(on ? "The arm did not switch on." : "The arm did not switch off.");
+        this.notify(on ? "The arm did not switch on." : "The arm did not switch off.");
         this.render();
       }
     }, POWER_WAIT_MS);
@@ -289,15 +302,18 @@ class Gui {
   }
 
   tap(clientX, clientY) {
-    if (!this.conn.open) return this.toast("Not connected to the arm.");
-    if (!this.view.live) return this.toast("The picture is not live: wait for the image.");
+    if (!this.conn.open) return this.notify("Not connected to the arm.");
+    if (!this.view.live) return this.notify("The picture is not live: wait for the image.");
     if (!this.mayControl()) return;
-    if (this.status?.powered === false) return this.toast("Switch the arm on first (Arm button).");
+    if (this.status?.powered === false) return this.notify("Switch the arm on first (Arm button).");
     if (TASK_STATES.has(this.status?.state)) {
-      return this.toast("A press is running: Cancel or STOP it first.");
+      return this.notify("A press is running: Cancel or STOP it first.");
     }
     const p = this.view.pixelAt(clientX, clientY);
     if (!p) return;
+    // A new choice: how the last press ended, and any notice about it, are old news now.
+    this.outcomeSetAside = outcomeKey(this.status);
+    this.notice.clear();
     const x = Math.round(p.x * 10) / 10;
     const y = Math.round(p.y * 10) / 10;
     const seq = this.view.seq;
@@ -336,19 +352,25 @@ class Gui {
 
   mayJog() {
     if (!this.conn.open) {
-      this.toast("Not connected to the arm.");
+      this.notify("Not connected to the arm.");
       return false;
     }
     if (!this.mayControl()) return false;
     if (this.status?.powered === false) {
-      this.toast("Switch the arm on first (Arm button).");
+      this.notify("Switch the arm on first (Arm button).");
       return false;
     }
     if (TASK_STATES.has(this.status?.state)) {
-      this.toast("A press is running: Cancel it first to move the camera.");
+      this.notify("A press is running: Cancel it first to move the camera.");
       return false;
     }
     return true;
+  }
+
+  /** Keys jog with the focus on a stick or on nothing; on a control they do that control's work. */
+  keysJogAt(target) {
+    if ($("jog").hidden || !$("pairing").hidden) return false;
+    return target === document.body || Boolean(target.classList?.contains("stick"));
   }
 
   onStick(active) {
@@ -368,7 +390,7 @@ class Gui {
 
   /** Camera-frame jog: x right, y down, z forward (docs/design.md §4), normalised and speed-scaled. */
   jogVector() {
-    const s = this.speed;
+    const s = this.speed.value;
     const t = this.translate.value;
     const r = this.rotate.value;
     const q = (v) => Math.round(Math.max(-1, Math.min(1, v * s)) * 1000) / 1000 + 0;
@@ -386,6 +408,7 @@ class Gui {
   }
 
   releaseSticks() {
+    this.keys.forget();
     this.translate.release();
     this.rotate.release();
   }
@@ -408,7 +431,7 @@ class Gui {
 
   mayControl() {
     if (this.controller === false) {
-      this.toast("View only: tap “Take control” first.");
+      this.notify("View only: tap “Take control” first.");
       return false;
     }
     return true;
@@ -416,14 +439,8 @@ class Gui {
 
   // rendering ---------------------------------------------------------------------------
 
-  toast(text) {
-    const el = $("toast");
-    el.textContent = text;
-    el.hidden = false;
-    clearTimeout(this.toastTimer);
-    this.toastTimer = setTimeout(() => {
-      el.hidden = true;
-    }, TOAST_MS);
+  notify(text) {
+    this.notice.show(text);
   }
 
   render() {
@@ -437,9 +454,8 @@ class Gui {
     this.renderPower(s, fresh);
     this.renderControl(open);
     this.renderTask(s);
-    for (const btn of document.querySelectorAll(".speed-btn")) {
-      btn.setAttribute("aria-checked", String(Number(btn.dataset.speed) === this.speed));
-    }
+    const viewOnly = open && this.controller === false;
+    if (viewOnly || (fresh && s.powered === false)) this.question.close(); // nothing left to ask
   }
 
   renderConnection(open) {
@@ -468,7 +484,7 @@ class Gui {
       $("status-details").replaceChildren();
       return;
     }
-    const main = fresh ? headline(s) : "No news from the arm: not connected.";
+    const main = fresh ? this.headline(s) : "No news from the arm: not connected.";
     setText($("status-main"), main);
     statusEl.classList.toggle("long", main.length > 70);
     statusEl.classList.toggle("fault", s.state === "fault" || Boolean(s.fault));
@@ -486,6 +502,21 @@ class Gui {
         }),
       );
     }
+  }
+
+  /** The server's words, unless this page knows better: a choice is open, or was made since. */
+  headline(s) {
+    if (TASK_STATES.has(s.state) || s.state === "fault" || s.powered === false) return headline(s);
+    const p = this.preview;
+    if (p?.phase === "asking") return "Looking for the button you tapped…";
+    if (p?.phase === "starting") return "Starting the press…";
+    if (p) {
+      return p.snapped
+        ? "The ring shows the button you chose."
+        : "The ring shows the point you tapped.";
+    }
+    if (this.outcomeSetAside !== null && this.outcomeSetAside === outcomeKey(s)) return READY_WORDS;
+    return headline(s);
   }
 
   renderPower(s, fresh) {
@@ -541,12 +572,14 @@ class Gui {
     } else if (p) {
       setText(title, p.answered ? "Press here? (no button found)" : "Press here? (still looking…)");
     }
-    setText($("cancel"), running ? "✗ Cancel press" : "✗ Cancel");
+    setText($("cancel-text"), running ? "Cancel press" : "Cancel");
     const order = ["mapping", "approaching", "pressing", "retracting"];
     const at = order.indexOf(s?.state === "selecting" ? "mapping" : s?.state);
     for (const li of document.querySelectorAll("#task-steps li")) {
       const i = order.indexOf(li.dataset.step);
       li.className = !running ? "" : i < at ? "done" : i === at ? "current" : "";
+      if (running && i === at) li.setAttribute("aria-current", "step");
+      else li.removeAttribute("aria-current");
     }
     $("task-steps").hidden = !running;
   }
@@ -555,12 +588,12 @@ class Gui {
 function showPairing(reason) {
   if (reason) $("pairing-reason").textContent = reason;
   $("pairing").hidden = false;
-  $("app").setAttribute("aria-hidden", "true");
+  $("app").hidden = true; // nothing of the unpaired app behind the card may be reached by Tab
   $("pairing-form").addEventListener("submit", (e) => {
     e.preventDefault();
     const token = tokenFromText($("pairing-input").value);
     if (!token) {
-      $("pairing-reason").textContent = "That is not a wheelarm link. It ends in ?token=…";
+      $("pairing-reason").textContent = "That is not a wheelarm link. It ends in #token=…";
       return;
     }
     storeToken(token);

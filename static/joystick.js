@@ -1,4 +1,5 @@
-// Virtual joystick on Pointer Events: one pointer per stick, dead zone, proportional output.
+// Virtual joystick on Pointer Events (one pointer per stick, dead zone, proportional output),
+// also driven by held keys (keyboard.js) for hands that cannot drag.
 
 const DEAD_ZONE = 0.15; // of the stick radius: tremor around the centre does nothing
 const AXIS_SNAP = 0.12; // an output axis this small is zeroed, so straight moves stay straight
@@ -29,6 +30,7 @@ export class Joystick {
     this.onChange = onChange;
     this.mayStart = mayStart;
     this.pointerId = null;
+    this.keysHeld = false;
     this.value = { x: 0, y: 0 };
     el.addEventListener("pointerdown", (e) => this.down(e));
     el.addEventListener("pointermove", (e) => this.move(e));
@@ -41,14 +43,15 @@ export class Joystick {
   }
 
   get active() {
-    return this.pointerId !== null;
+    return this.pointerId !== null || this.keysHeld;
   }
 
   down(e) {
     if (this.pointerId !== null) return; // a second finger on the same stick is ignored
-    if (!this.mayStart()) return;
+    if (!this.keysHeld && !this.mayStart()) return;
     e.preventDefault();
     this.pointerId = e.pointerId;
+    this.keysHeld = false; // the finger takes over from the keys
     try {
       this.el.setPointerCapture(e.pointerId);
     } catch {
@@ -71,12 +74,35 @@ export class Joystick {
     this.onChange(this.value, true);
   }
 
+  /**
+   * Held keys as a deflection (each axis -1, 0 or 1); zero lets go. A finger on the stick wins.
+   * @returns {boolean} whether the stick now follows the keys (false: refused or a finger is down)
+   */
+  holdKeys(x, y) {
+    if (this.pointerId !== null) return false;
+    if (x === 0 && y === 0) {
+      this.release();
+      return false;
+    }
+    if (!this.keysHeld && !this.mayStart()) return false;
+    this.keysHeld = true;
+    this.el.classList.add("active");
+    // Two keys at once (a diagonal) are no faster than one.
+    const m = Math.hypot(x, y);
+    this.value = { x: x / m, y: y / m };
+    const radius = Math.min(this.el.clientWidth, this.el.clientHeight) / 2;
+    this.placeKnob(this.value.x * radius * 0.7, this.value.y * radius * 0.7);
+    this.onChange(this.value, true);
+    return true;
+  }
+
   /** Let go: zero output now (also used on page hide, disconnect and STOP). */
   release() {
-    if (this.pointerId === null) return;
+    if (!this.active) return;
     const id = this.pointerId;
     this.pointerId = null;
-    if (this.el.hasPointerCapture?.(id)) this.el.releasePointerCapture(id);
+    this.keysHeld = false;
+    if (id !== null && this.el.hasPointerCapture?.(id)) this.el.releasePointerCapture(id);
     this.el.classList.remove("active");
     this.placeKnob(0, 0);
     this.value = { x: 0, y: 0 };

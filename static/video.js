@@ -8,15 +8,17 @@ export class LiveView {
    * @param {HTMLElement} box the area the image is fitted into
    * @param {HTMLElement} label frame number / age label
    * @param {HTMLElement} noImage the "no image" notice
-   * @param {HTMLElement} noImageWhy its second line: why, and since when
+   * @param {HTMLElement} noImageWhy why, in its live region (said once, when it changes)
+   * @param {HTMLElement} noImageAge since when: outside the live region, as it ticks each second
    */
-  constructor(canvas, box, label, noImage, noImageWhy) {
+  constructor(canvas, box, label, noImage, noImageWhy, noImageAge) {
     this.canvas = canvas;
     this.ctx = canvas.getContext("2d");
     this.box = box;
     this.label = label;
     this.noImage = noImage;
     this.noImageWhy = noImageWhy;
+    this.noImageAge = noImageAge;
     this.bitmap = null;
     this.seq = null; // seq of the frame on screen, the one a touch refers to
     this.lastFrameMs = null;
@@ -139,9 +141,9 @@ export class LiveView {
     this.noImage.hidden = live;
     if (!live) {
       const age = this.lastFrameMs === null ? null : (performance.now() - this.lastFrameMs) / 1000;
-      const since = age === null ? "" : `last picture ${age.toFixed(0)} s ago`;
-      const why = [this.offline, since].filter(Boolean).join(" · ");
-      if (this.noImageWhy.textContent !== why) this.noImageWhy.textContent = why;
+      const since = age === null ? "" : `Last picture ${age.toFixed(0)} s ago`;
+      if (this.noImageWhy.textContent !== this.offline) this.noImageWhy.textContent = this.offline;
+      if (this.noImageAge.textContent !== since) this.noImageAge.textContent = since;
     }
     this.label.textContent = this.seq === null ? "" : `#${this.seq}${live ? " · live" : ""}`;
   }

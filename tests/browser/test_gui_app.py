@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from a11y import axe_problems, clipped_problems, size_problems
 from app_server import AppServer, button_radius_px, camera_pose, running_app
 from gui_helpers import Phone
 
@@ -296,6 +297,27 @@ def test_stop_halts_a_jog(new_phone: Callable[..., Phone], ready: AppServer) -> 
     phone.touch("touchEnd", [])
 
 
+def test_a_held_arrow_key_moves_the_camera_and_its_release_stops_it(
+    new_phone: Callable[..., Phone], ready: AppServer
+) -> None:
+    phone = open_phone(new_phone, ready)
+    start = camera_pose(ready.truth())
+    phone.page.focus("[data-testid=joystick-translate]")
+    phone.page.keyboard.down("ArrowRight")
+
+    def moved() -> bool:
+        skip_if_not_built(phone, "jog")
+        return bool(np.linalg.norm(camera_pose(ready.truth())[:3, 3] - start[:3, 3]) > 0.01)
+
+    phone.wait_until(moved, "the camera to move 1 cm", 15)
+    phone.page.keyboard.up("ArrowRight")
+    phone.page.wait_for_function("document.querySelectorAll('.stick.active').length === 0")
+    travel = start[:3, :3].T @ (camera_pose(ready.truth())[:3, 3] - start[:3, 3])
+    assert travel[0] > 0.8 * np.linalg.norm(travel), f"camera moved {travel} (camera frame)"
+    ready.wait_sim_time(0.4)
+    assert wait_still(ready) < 0.001, "the arm still moves after the key was let go"
+
+
 # control and power -----------------------------------------------------------------------------
 
 
@@ -309,8 +331,8 @@ def test_second_phone_is_view_only_until_it_takes_over(
     assert second.page.is_visible("[data-testid=takeover]")
     button = visible_button(ready.truth())
     second.page.touchscreen.tap(*second.video_point(*button["pixel"], 640, 480))
-    second.page.wait_for_selector("#toast", state="visible")
-    assert "View only" in second.page.inner_text("#toast")
+    second.page.wait_for_selector("[data-testid=notice]", state="visible")
+    assert "View only" in second.page.inner_text("[data-testid=notice]")
     assert second.sent_of("target") == [] and second.page.is_hidden("[data-testid=confirm]")
     # The server refuses a view-only command even if a client sends it anyway.
     second.page.evaluate(
@@ -348,6 +370,17 @@ def test_power_button_follows_the_arm(new_phone: Callable[..., Phone], ready: Ap
     assert ready.status()["powered"] is True
 
 
+@pytest.mark.parametrize("viewport", ["phone_tall", "phone_landscape", "tablet_tall"])
+def test_the_real_status_has_no_accessibility_problem(
+    new_phone: Callable[..., Phone], ready: AppServer, viewport: str
+) -> None:
+    """The simulator's status carries more facts (health, warnings) than the protocol double's."""
+    phone = open_phone(new_phone, ready, viewport)
+    phone.page.wait_for_function("document.getElementById('status-details').children.length > 0")
+    problems = axe_problems(phone.page) + size_problems(phone.page) + clipped_problems(phone.page)
+    assert problems == [], "\n".join(problems)
+
+
 def center(phone: Phone, testid: str) -> tuple[float, float]:
     box = phone.page.locator(f"[data-testid={testid}]").bounding_box()
     assert box is not None
@@ -363,6 +396,7 @@ def test_the_pairing_token_is_nowhere_in_the_log_after_a_gui_session(
     phone.wait_until(lambda: phone.received_of("target_preview"), "the server's preview", 10)
     phone.page.click("[data-testid=cancel]")
     phone.page.click("[data-testid=power]")  # the socket's commands and REST's second path
+    phone.page.click("[data-testid=power-off-yes]")
     phone.wait_attr("power", "data-powered", "false")
     phone.page.click("[data-testid=stop]")
     phone.page.reload()  # a second socket, from storage this time

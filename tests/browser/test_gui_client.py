@@ -303,7 +303,7 @@ def test_no_target_is_sent_while_the_picture_is_stale(phone: Phone, double: Prot
     assert "No image" in phone.page.inner_text("#no-image")
     assert "stale" in (phone.attr("video", "class") or "")
     phone.page.touchscreen.tap(*phone.video_point(320, 240, 640, 480))
-    phone.page.wait_for_selector("#toast", state="visible")
+    phone.page.wait_for_selector("[data-testid=notice]", state="visible")
     assert phone.sent_of("target") == []
     double.s.frames_on = True
     phone.wait_attr("video", "data-live", "true", 4000)
@@ -493,9 +493,9 @@ def test_second_phone_is_view_only_until_it_takes_over(
     assert second.page.is_hidden("[data-testid=joystick-translate]")
     assert second.page.is_hidden("[data-testid=joystick-rotate]")
     second.page.touchscreen.tap(*second.video_point(320, 240, 640, 480))
-    second.page.wait_for_selector("#toast", state="visible")
+    second.page.wait_for_selector("[data-testid=notice]", state="visible")
     assert second.sent_of("target") == [] and second.sent_of("jog") == []
-    assert "View only" in second.page.inner_text("#toast")
+    assert "View only" in second.page.inner_text("[data-testid=notice]")
 
     second.page.click("[data-testid=takeover]")
     second.page.wait_for_function("document.body.dataset.controller === 'true'")
@@ -526,6 +526,7 @@ def test_power_button_shows_the_reported_state_not_the_wish(
 
     double._on_command = ignore_power  # type: ignore[method-assign]
     phone.page.click("[data-testid=power]")
+    phone.page.click("[data-testid=power-off-yes]")  # switching off asks first
     wait_commands(double, "power")
     assert double.commands_of("power")[-1]["on"] is False
     phone.wait_frames(5)
@@ -630,7 +631,94 @@ def test_no_script_errors(phone: Phone) -> None:
     assert phone.js_errors == []
 
 
-# issue 18: words that cannot be misread ------------------------------------------------------
+# issue 18: words that cannot be misread, notices that cover nothing --------------------------
+
+
+def test_a_new_choice_clears_the_last_failure(phone: Phone, double: ProtocolDouble) -> None:
+    double.s.state = "aborted"
+    double.s.last_task = {"outcome": "aborted", "reason": "the button moved", "duration_s": 9.0}
+    assert _status_text(phone, "Gave up") == "Gave up on the press: the button moved."
+    phone.page.touchscreen.tap(*phone.video_point(330, 228, 640, 480))
+    phone.page.wait_for_selector("[data-testid=confirm]:not([disabled])")
+    assert _status_text(phone, "ring") == "The ring shows the button you chose."
+    phone.page.click("[data-testid=cancel]")
+    # The server still reports that old outcome; the page no longer shows it as news.
+    assert _status_text(phone, "Ready") == "Ready: tap a button in the picture."
+    phone.wait_frames(3)
+    assert "Gave up" not in phone.page.inner_text("[data-testid=status]")
+    # A new outcome is news again.
+    double.s.last_task = {"outcome": "aborted", "reason": "no echo", "duration_s": 4.0}
+    assert _status_text(phone, "Gave up") == "Gave up on the press: no echo."
+
+
+def test_a_new_choice_clears_a_notice(phone: Phone, double: ProtocolDouble) -> None:
+    double.s.frames_on = False
+    phone.wait_attr("video", "data-live", "false", 4000)
+    phone.page.touchscreen.tap(*phone.video_point(320, 240, 640, 480))
+    phone.page.wait_for_selector("[data-testid=notice]", state="visible")
+    double.s.frames_on = True
+    phone.wait_attr("video", "data-live", "true", 4000)
+    phone.page.touchscreen.tap(*phone.video_point(320, 240, 640, 480))
+    phone.page.wait_for_selector("[data-testid=notice]", state="hidden")
+
+
+@pytest.mark.parametrize("viewport", ["phone_portrait", "phone_landscape", "tablet_landscape"])
+def test_a_notice_stands_in_the_status_box_and_covers_no_control(
+    new_phone: Callable[..., Phone], double: ProtocolDouble, viewport: str
+) -> None:
+    double.s.powered = False
+    p = new_phone(viewport)
+    p.page.goto(f"{double.url}/?token={TOKEN}")
+    p.wait_frames(2)
+    p.wait_attr("power", "data-powered", "false")
+    p.page.touchscreen.tap(*p.video_point(320, 240, 640, 480))
+    p.page.wait_for_selector("[data-testid=notice]", state="visible")
+    assert "Switch the arm on first" in p.page.inner_text("[data-testid=notice]")
+    notice = _box(p, "[data-testid=notice]")
+    status = _box(p, "[data-testid=status]")
+    assert status["x"] <= notice["x"] and _right(notice) <= _right(status)
+    assert status["y"] <= notice["y"] and _bottom(notice) <= _bottom(status)
+    for testid in TESTIDS:
+        if testid != "status":
+            box = _box(p, f"[data-testid={testid}]")
+            apart_x = box["x"] >= _right(notice) or notice["x"] >= _right(box)
+            apart_y = box["y"] >= _bottom(notice) or notice["y"] >= _bottom(box)
+            assert apart_x or apart_y, f"the notice covers {testid}"
+
+
+def _box(phone: Phone, selector: str) -> dict[str, float]:
+    box = phone.page.locator(selector).bounding_box()
+    assert box is not None, f"{selector} is not laid out"
+    return box
+
+
+def _right(box: dict[str, float]) -> float:
+    return box["x"] + box["width"]
+
+
+def _bottom(box: dict[str, float]) -> float:
+    return box["y"] + box["height"]
+
+
+@pytest.mark.parametrize("viewport", ["phone_portrait", "phone_landscape"])
+def test_a_long_reason_wraps_and_shows_whole_with_stop_on_screen(
+    new_phone: Callable[..., Phone], double: ProtocolDouble, viewport: str
+) -> None:
+    reason = (
+        "the distance sensor gets no echo from the panel: check that nothing covers it, "
+        "and that the panel is 20–50 cm away"
+    )
+    double.s.state = "aborted"
+    double.s.last_task = {"outcome": "aborted", "reason": reason, "duration_s": 31.0}
+    p = new_phone(viewport)
+    p.page.goto(f"{double.url}/?token={TOKEN}")
+    p.wait_frames(2)
+    main = _status_text(p, "Gave up")
+    assert main == f"Gave up on the press: {reason}."
+    assert p.page.locator("#status").evaluate("el => el.scrollHeight <= el.clientHeight + 1")
+    stop = _box(p, "[data-testid=stop]")
+    assert _bottom(stop) <= p.page.viewport_size["height"] + 0.5
+    assert min(stop["width"], stop["height"]) >= 48
 
 
 def test_the_status_says_when_the_arm_waits_instead_of_moving(
