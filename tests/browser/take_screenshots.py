@@ -5,8 +5,10 @@ Run: python tests/browser/take_screenshots.py   (needs playwright and Debian's c
 Each shot is a fresh phone: paired, live picture, round-trip time shown. ``confirm`` taps the
 button nearest the image centre and waits for the server's snapped answer; ``task`` confirms it
 too and waits until the arm approaches the button, so the stream shows the vision's overlays and
-the planned finger path. That one runs on simulated lockstep time, which waits for the vision:
-on a busy machine the real-time simulator may not map the panel before the task's timeout.
+the planned finger path; ``power-off`` taps the Arm button, which asks before switching off;
+``keyboard`` tabs to the left stick, to show the focus ring a keyboard user sees. The ``task``
+shot runs on simulated lockstep time, which waits for the vision: on a busy machine the
+real-time simulator may not map the panel before the task's timeout.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ REALTIME_SHOTS = [
     ("gui-portrait", PORTRAIT, ""),
     ("gui-landscape", LANDSCAPE, ""),
     ("gui-portrait-confirm", PORTRAIT, "confirm"),
+    ("gui-portrait-power-off", PORTRAIT, "power-off"),
+    ("gui-landscape-keyboard", LANDSCAPE, "keyboard"),
     ("gui-tablet", TABLET, ""),
 ]
 LOCKSTEP_SHOTS = [("gui-portrait-task", PORTRAIT, "task")]
@@ -53,6 +57,13 @@ def shoot(browser: Any, app: AppServer, name: str, viewport: dict[str, int], act
     phone.page.wait_for_function("/\\d+ ms/.test(document.getElementById('conn-text').textContent)")
     if action in ("confirm", "task"):
         tap_central_button(phone, app)
+    if action == "power-off":
+        phone.page.click("[data-testid=power]")
+        phone.page.wait_for_selector("[data-testid=power-off]", state="visible")
+    if action == "keyboard":
+        phone.page.keyboard.press("Tab")
+        phone.page.keyboard.press("Tab")
+        assert phone.page.evaluate("document.activeElement.id") == "joystick-translate"
     if action == "task":
         phone.page.click("[data-testid=confirm]")
         phone.wait_attr("status", "data-state", "approaching", TASK_WAIT_MS)
