@@ -302,20 +302,33 @@ class Gui {
   }
 
   tap(clientX, clientY) {
-    if (!this.conn.open) return this.notify("Not connected to the arm.");
-    if (!this.view.live) return this.notify("The picture is not live: wait for the image.");
-    if (!this.mayControl()) return;
-    if (this.status?.powered === false) return this.notify("Switch the arm on first (Arm button).");
-    if (TASK_STATES.has(this.status?.state)) {
-      return this.notify("A press is running: Cancel or STOP it first.");
-    }
+    if (!this.mayChoose()) return;
     const p = this.view.pixelAt(clientX, clientY);
-    if (!p) return;
+    if (p) this.choose(p.x, p.y);
+  }
+
+  /** Whether a button may be chosen now; says why not. */
+  mayChoose() {
+    if (!this.conn.open) return this.refuse("Not connected to the arm.");
+    if (!this.view.live) return this.refuse("The picture is not live: wait for the image.");
+    if (!this.mayControl()) return false;
+    if (this.status?.powered === false) return this.refuse("Switch the arm on first (Arm button).");
+    if (TASK_STATES.has(this.status?.state)) {
+      return this.refuse("A press is running: Cancel or STOP it first.");
+    }
+    return true;
+  }
+
+  /**
+   * Ask the arm about frame pixel (x, y) of the picture on screen. A tap comes here; so can
+   * other ways of pointing at a button (a scanning mode, buttons listed by the server).
+   */
+  choose(px, py) {
     // A new choice: how the last press ended, and any notice about it, are old news now.
     this.outcomeSetAside = outcomeKey(this.status);
     this.notice.clear();
-    const x = Math.round(p.x * 10) / 10;
-    const y = Math.round(p.y * 10) / 10;
+    const x = Math.round(px * 10) / 10;
+    const y = Math.round(py * 10) / 10;
     const seq = this.view.seq;
     this.preview = { phase: "asking", x, y, tap: [x, y], seq, snapped: false, answered: false };
     this.view.setMarker({ x, y, kind: "pending" });
@@ -351,18 +364,11 @@ class Gui {
   // joysticks ---------------------------------------------------------------------------
 
   mayJog() {
-    if (!this.conn.open) {
-      this.notify("Not connected to the arm.");
-      return false;
-    }
+    if (!this.conn.open) return this.refuse("Not connected to the arm.");
     if (!this.mayControl()) return false;
-    if (this.status?.powered === false) {
-      this.notify("Switch the arm on first (Arm button).");
-      return false;
-    }
+    if (this.status?.powered === false) return this.refuse("Switch the arm on first (Arm button).");
     if (TASK_STATES.has(this.status?.state)) {
-      this.notify("A press is running: Cancel it first to move the camera.");
-      return false;
+      return this.refuse("A press is running: Cancel it first to move the camera.");
     }
     return true;
   }
@@ -430,11 +436,14 @@ class Gui {
   // control -----------------------------------------------------------------------------
 
   mayControl() {
-    if (this.controller === false) {
-      this.notify("View only: tap “Take control” first.");
-      return false;
-    }
+    if (this.controller === false) return this.refuse("View only: tap “Take control” first.");
     return true;
+  }
+
+  /** Say why an action is refused; false, for the caller to return. */
+  refuse(text) {
+    this.notify(text);
+    return false;
   }
 
   // rendering ---------------------------------------------------------------------------
@@ -531,7 +540,9 @@ class Gui {
     } else {
       setText(btn, powered ? "Arm: ON" : "Arm: OFF");
     }
-    btn.title = powered ? "The arm reports power on. Tap to switch off." : "Tap to switch the arm on.";
+    btn.title = powered
+      ? "The arm reports power on. Tap to switch it off (you are asked first)."
+      : "Tap to switch the arm on.";
   }
 
   renderControl(open) {

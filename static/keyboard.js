@@ -23,9 +23,11 @@ export function jogKey(event) {
   return Object.hasOwn(JOG_KEYS, key) ? key : null;
 }
 
+/** @typedef {import("./joystick.js").Joystick} Joystick */
+
 export class KeyJog {
   /**
-   * @param {{translate: import("./joystick.js").Joystick, rotate: import("./joystick.js").Joystick}} sticks
+   * @param {{translate: Joystick, rotate: Joystick}} sticks
    * @param {(target: EventTarget) => boolean} keysJogAt whether keys pressed with the focus on
    *   ``target`` jog (a text field or a radio group has its own use for them)
    */
