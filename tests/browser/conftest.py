@@ -7,6 +7,7 @@ from typing import Any
 
 import pytest
 from gui_helpers import VIEWPORTS, Phone, chromium_path, launch_args
+from protocol_double import ProtocolDouble
 
 
 # Module scope, not session: Playwright's sync API keeps its event loop "running" in this
@@ -42,3 +43,11 @@ def new_phone(browser: Any) -> Iterator[Callable[..., Phone]]:
     yield make
     for context in contexts:
         context.close()
+
+
+@pytest.fixture
+def double(request: pytest.FixtureRequest) -> Iterator[ProtocolDouble]:
+    """The GUI's server stand-in, paired with the test module's ``TOKEN``."""
+    server = ProtocolDouble(request.module.TOKEN).start()
+    yield server
+    server.stop()

@@ -7,7 +7,7 @@ least 16 px, and nothing is cut off or off the screen.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import pytest
 from a11y import axe_problems, clipped_problems, size_problems
@@ -22,13 +22,6 @@ LONG_REASON = (
     "the distance sensor gets no echo from the panel: check that nothing covers it, "
     "and that the panel is 20–50 cm away"
 )
-
-
-@pytest.fixture
-def double() -> Iterator[ProtocolDouble]:
-    server = ProtocolDouble(TOKEN).start()
-    yield server
-    server.stop()
 
 
 def open_phone(new_phone: Callable[..., Phone], double: ProtocolDouble, viewport: str) -> Phone:

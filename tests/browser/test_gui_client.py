@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import pytest
 from gui_helpers import Phone
@@ -14,13 +14,6 @@ pytestmark = pytest.mark.browser
 
 TOKEN = "test-token-123"
 TESTIDS = ["video", "joystick-translate", "joystick-rotate", "stop", "power", "status"]
-
-
-@pytest.fixture
-def double() -> Iterator[ProtocolDouble]:
-    server = ProtocolDouble(TOKEN).start()
-    yield server
-    server.stop()
 
 
 @pytest.fixture

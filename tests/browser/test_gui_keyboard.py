@@ -6,7 +6,7 @@ letting go (or the focus moving) stops it; Escape is STOP; switching off asks fi
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import pytest
 from a11y import focus_ring_problem
@@ -17,13 +17,6 @@ pytestmark = pytest.mark.browser
 
 TOKEN = "keyboard-token"
 ACTIVE_STICKS = "document.querySelectorAll('.stick.active').length"
-
-
-@pytest.fixture
-def double() -> Iterator[ProtocolDouble]:
-    server = ProtocolDouble(TOKEN).start()
-    yield server
-    server.stop()
 
 
 @pytest.fixture
