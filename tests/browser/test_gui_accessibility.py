@@ -11,6 +11,7 @@ from collections.abc import Callable
 
 import pytest
 from a11y import axe_problems, clipped_problems, size_problems
+from gui_helpers import VIEWPORTS as GUI_VIEWPORTS
 from gui_helpers import Phone
 from protocol_double import ProtocolDouble
 
@@ -101,37 +102,50 @@ def all_problems(phone: Phone) -> list[str]:
     return axe_problems(phone.page) + size_problems(phone.page) + clipped_problems(phone.page)
 
 
-@pytest.mark.parametrize("viewport", VIEWPORTS)
+def problems_in_every_viewport(phone: Phone) -> list[str]:
+    """The problems of the page as it is, at each viewport in turn (the phone turned, a tablet):
+    the same browser context at another size, so one state is reached once, not three times."""
+    problems = []
+    for viewport in VIEWPORTS:
+        phone.page.set_viewport_size(GUI_VIEWPORTS[viewport])
+        # Two animation frames: the layout of the new size has been computed and painted.
+        phone.page.evaluate(
+            "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))"
+        )
+        width = phone.page.evaluate("() => window.innerWidth")
+        assert width == GUI_VIEWPORTS[viewport]["width"], f"{viewport}: the page is {width} px wide"
+        problems += [f"{viewport}: {problem}" for problem in all_problems(phone)]
+    return problems
+
+
 @pytest.mark.parametrize("state", list(STATES))
 def test_no_accessibility_problem(
-    new_phone: Callable[..., Phone], double: ProtocolDouble, state: str, viewport: str
+    new_phone: Callable[..., Phone], double: ProtocolDouble, state: str
 ) -> None:
-    phone = open_phone(new_phone, double, viewport)
+    phone = open_phone(new_phone, double, VIEWPORTS[0])
     STATES[state](phone, double)
-    problems = all_problems(phone)
+    problems = problems_in_every_viewport(phone)
     assert problems == [], "\n".join(problems)
     assert phone.js_errors == []
 
 
-@pytest.mark.parametrize("viewport", VIEWPORTS)
 def test_view_only_phone_has_no_accessibility_problem(
-    new_phone: Callable[..., Phone], double: ProtocolDouble, viewport: str
+    new_phone: Callable[..., Phone], double: ProtocolDouble
 ) -> None:
     open_phone(new_phone, double, "phone_tall")  # the phone in control
-    second = open_phone(new_phone, double, viewport)
+    second = open_phone(new_phone, double, VIEWPORTS[0])
     second.page.wait_for_selector("[data-testid=takeover]", state="visible")
-    problems = all_problems(second)
+    problems = problems_in_every_viewport(second)
     assert problems == [], "\n".join(problems)
 
 
-@pytest.mark.parametrize("viewport", VIEWPORTS)
 def test_pairing_screen_has_no_accessibility_problem(
-    new_phone: Callable[..., Phone], double: ProtocolDouble, viewport: str
+    new_phone: Callable[..., Phone], double: ProtocolDouble
 ) -> None:
-    phone = new_phone(viewport)
+    phone = new_phone(VIEWPORTS[0])
     phone.page.goto(f"{double.url}/")
     phone.page.wait_for_selector("#pairing", state="visible")
-    problems = all_problems(phone)
+    problems = problems_in_every_viewport(phone)
     assert problems == [], "\n".join(problems)
 
 
