@@ -48,7 +48,8 @@ vision:
   search_window_px: 200    # side of the window searched for the target each frame (px)
   ratio_test: 0.75         # Lowe's ratio test for FLANN matches (-)
   min_inliers: 8           # homography inliers needed to call the target tracked (-)
-  snap_radius_px: 30.0     # a tap this close to a button-like blob snaps to its centre (px)
+  snap_radius_px: 30.0     # a tap this close to a button-like blob snaps to its centre; the
+                           # least reach a client may ask for (px)
   sonar_sigma_m: 0.003     # sonar noise used by the scale estimate, eq. 4 (m)
   visual_sigma: 0.01       # map depth noise used by the scale estimate, eq. 4 (map units)
   scale_min_samples: 8     # sonar/map pairs before the scale counts as converged (-)

@@ -13,6 +13,9 @@ import { LiveView } from "./video.js";
 const JOG_PERIOD_MS = 50; // 20 Hz while a stick is held; the server deadman is 0.3 s
 const TAP_SLOP_PX = 24; // a touch that wanders less than this is a tap, not a drag
 const TAP_MAX_MS = 2000;
+// A tap this near a button (CSS px on screen, whatever the zoom) chooses it: a shaking finger
+// misses by that much. The server finds the button; on a bare wall it says so.
+const REACH_CSS_PX = 32;
 const PREVIEW_WAIT_MS = 2000; // no answer by then: offer the raw tap point (a later answer still counts)
 const POWER_WAIT_MS = 4000;
 const STATUS_STALE_MS = 2000;
@@ -265,7 +268,7 @@ class Gui {
   confirm() {
     const p = this.preview;
     if (!p || p.phase !== "shown" || !this.mayControl()) return;
-    const body = { x: p.x, y: p.y, frame_seq: p.seq };
+    const body = { x: p.x, y: p.y, frame_seq: p.seq, snap_radius_px: p.reachPx };
     if (!this.command({ type: "target", ...body, confirm: true }, "/api/target", body)) return;
     this.preview = { ...p, phase: "starting" };
     this.render();
@@ -330,9 +333,19 @@ class Gui {
     const x = Math.round(px * 10) / 10;
     const y = Math.round(py * 10) / 10;
     const seq = this.view.seq;
-    this.preview = { phase: "asking", x, y, tap: [x, y], seq, snapped: false, answered: false };
+    const reachPx = Math.round(this.view.imagePxPerCssPx() * REACH_CSS_PX * 10) / 10;
+    this.preview = {
+      phase: "asking",
+      x,
+      y,
+      tap: [x, y],
+      seq,
+      reachPx,
+      snapped: false,
+      answered: false,
+    };
     this.view.setMarker({ x, y, kind: "pending" });
-    this.conn.send({ type: "target", x, y, frame_seq: seq, confirm: false });
+    this.conn.send({ type: "target", x, y, frame_seq: seq, confirm: false, snap_radius_px: reachPx });
     clearTimeout(this.previewTimer);
     this.previewTimer = setTimeout(() => {
       if (this.preview?.phase === "asking") this.showPreview(x, y, false, false);

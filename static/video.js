@@ -107,6 +107,12 @@ export class LiveView {
     };
   }
 
+  /** How many frame pixels one CSS pixel of the picture covers now. */
+  imagePxPerCssPx() {
+    const width = this.canvas.getBoundingClientRect().width;
+    return width > 0 ? this.canvas.width / width : 1;
+  }
+
   /** Mark a chosen point (frame pixels); kind "pending" (asked) or "preview" (server's answer). */
   setMarker(marker) {
     this.marker = marker;

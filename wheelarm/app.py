@@ -35,6 +35,7 @@ from wheelarm.range_window import RangeWindow
 from wheelarm.supervisor import Supervisor
 from wheelarm.task import PressTask, TaskInputs, TaskResult, TaskState, rough_reach_reason
 from wheelarm.topics import Topic
+from wheelarm.vision.button_choice import ButtonChoice, blob_json
 from wheelarm.vision.pipeline import VisionPipeline
 from wheelarm.vision.sift_tracker import to_gray
 from wheelarm.vision.snap import snap_to_button
@@ -126,6 +127,7 @@ class App:
         self._clock_task: asyncio.Task[None] | None = None
         self._started = False
         self._recent_ranges = RangeWindow()
+        self.buttons = ButtonChoice(self.clock, config.vision.snap_radius_px)
 
     # lifecycle -----------------------------------------------------------------------------
 
@@ -273,36 +275,57 @@ class App:
         if on and self._state == "stopped":
             self._state = "idle"
 
-    async def preview_target(self, x: float, y: float, frame_seq: int | None) -> dict[str, Any]:
-        """Where a tap would aim: snapped to a nearby button, not yet started.
-
-        The snap uses frame ``frame_seq`` (the one the user saw) while the vision still keeps
-        it, else the newest, exactly as ``select_target`` does; ``tap`` echoes the tapped pixel
-        so the GUI can tell which tap a late answer belongs to.
-        """
-        self._check_pixel(x, y)
+    def _seen_frame(self, frame_seq: int | None) -> Frame:
+        """Frame ``frame_seq`` (the one the user saw) while the vision still keeps it, else the
+        newest: the frame ``VisionPipeline.select`` takes its template from."""
         frame: Frame | None = None
         if self._started and frame_seq is not None:
-            # The vision's kept frames are where select() takes its template from.
             frame = self.vision.frame(frame_seq)
         if frame is None:
             frame = self.topics.frames.latest()
         if frame is None:
             raise TargetRejectedError("no camera image yet", status=503)
-        gray = to_gray(frame.image)
-        radius = self.config.vision.snap_radius_px
-        sx, sy = await self.clock.run_blocking(snap_to_button, gray, (x, y), radius)
-        snapped = (sx, sy) != (x, y)
-        return {"x": sx, "y": sy, "snapped": snapped, "frame_seq": frame_seq, "tap": [x, y]}
+        return frame
 
-    async def select_target(self, x: float, y: float, frame_seq: int | None) -> dict[str, Any]:
-        """A confirmed touch: take the template from that frame and start the press task."""
+    async def preview_target(
+        self, x: float, y: float, frame_seq: int | None, snap_radius_px: float | None = None
+    ) -> dict[str, Any]:
+        """Where a tap would aim: snapped to a nearby button, not yet started.
+
+        The snap uses the frame the user saw (``_seen_frame``); ``tap`` echoes the tapped pixel
+        so the GUI can tell which tap a late answer belongs to. A client that sends
+        ``snap_radius_px`` asks for a button: a tap with none that near is refused (422).
+        """
+        self._check_pixel(x, y)
+        frame = self._seen_frame(frame_seq)
+        radius = self.buttons.snap_radius_px(snap_radius_px)
+        answer: dict[str, Any] = {"frame_seq": frame_seq, "tap": [x, y], "snap_radius_px": radius}
+        if snap_radius_px is None:
+            gray = to_gray(frame.image)
+            sx, sy = await self.clock.run_blocking(snap_to_button, gray, (x, y), radius)
+            return {"x": sx, "y": sy, "snapped": (sx, sy) != (x, y), **answer}
+        button = blob_json(await self.buttons.button_at(frame, (x, y), radius))
+        return {"x": button["x"], "y": button["y"], "snapped": True, "button": button, **answer}
+
+    async def select_target(
+        self, x: float, y: float, frame_seq: int | None, snap_radius_px: float | None = None
+    ) -> dict[str, Any]:
+        """A confirmed touch: take the template from that frame and start the press task.
+
+        With ``snap_radius_px`` the touch must be on a button or that near one (else 422), as
+        in ``preview_target``; the task aims at that button's centre.
+        """
         self._check_pixel(x, y)
         if self.task_running():
             raise TargetRejectedError("a press task is already running: cancel it first")
         self._ready_to_move()
-        self._refuse_if_clearly_unreachable(x, y)
-        sx, sy = await self.vision.select((x, y), frame_seq)
+        aim = (x, y)
+        if snap_radius_px is not None:
+            radius = self.buttons.snap_radius_px(snap_radius_px)
+            button = await self.buttons.button_at(self._seen_frame(frame_seq), aim, radius)
+            aim = button.center_px
+        self._refuse_if_clearly_unreachable(*aim)
+        sx, sy = await self.vision.select(aim, frame_seq)
         self.task = PressTask(
             TaskInputs(
                 self.config,
@@ -320,6 +343,14 @@ class App:
         self._state = "selecting"
         self._task_future = asyncio.create_task(self._run_task(self.task), name="press task")
         return {"x": sx, "y": sy, "snapped": (sx, sy) != (x, y), "frame_seq": frame_seq}
+
+    async def list_buttons(self, frame_seq: int | None) -> dict[str, Any]:
+        """The buttons the vision finds in the frame the user sees (``_seen_frame``), in reading
+        order: centre and radius in image pixels, and which frame it looked at."""
+        frame = self._seen_frame(frame_seq)
+        height, width = frame.image.shape[:2]
+        buttons = await self.buttons.buttons_in(frame)
+        return {"frame_seq": frame.seq, "width": width, "height": height, "buttons": buttons}
 
     def _refuse_if_clearly_unreachable(self, x: float, y: float) -> None:
         # A median of several fresh readings: one sonar outlier must not refuse a reachable

@@ -83,6 +83,14 @@ class Phone:
         box = self.video_box()
         return box["x"] + u / width * box["width"], box["y"] + v / height * box["height"]
 
+    def image_px_per_css_px(self) -> float:
+        return float(
+            self.page.evaluate(
+                "(() => { const c = document.querySelector('[data-testid=video]');"
+                " return c.width / c.getBoundingClientRect().width; })()"
+            )
+        )
+
     def stick(self, testid: str) -> tuple[float, float, float]:
         """Centre x, y and radius of a joystick zone, in client pixels."""
         box = self.page.locator(f"[data-testid={testid}]").bounding_box()

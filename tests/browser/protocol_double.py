@@ -23,6 +23,9 @@ from wheelarm.web.auth import WS_PROTOCOL, request_token
 
 STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 FRAME_HEADER = struct.Struct("<II")
+BUTTON_RADIUS_PX = 18  # the drawn buttons' radius (frame px)
+MAX_REACH_PX = 160.0  # the server's ceiling on a client's snap_radius_px
+NO_BUTTON = "No button there: tap on a button in the picture, or zoom in."
 
 
 @dataclass
@@ -46,7 +49,9 @@ class DoubleState:
     buttons_px: list[tuple[float, float]] = field(
         default_factory=lambda: [(160.0, 120.0), (320.0, 240.0), (480.0, 360.0)]
     )
-    snap_radius_px: float = 40.0
+    # The server's vision.snap_radius_px, the least reach of a tap; 0: an old server that never
+    # snaps nor refuses (the preview echoes the tap).
+    snap_radius_px: float = 30.0
     hold_previews: bool = False  # keep preview answers back until release_previews()
     frames_on: bool = True
     frame_period_s: float = 0.05
@@ -248,7 +253,7 @@ class ProtocolDouble:
         s = self.s
         image = np.full((s.height, s.width, 3), 60, np.uint8)
         for x, y in s.buttons_px:
-            cv2.circle(image, (int(x), int(y)), 18, (40, 40, 220), -1)
+            cv2.circle(image, (int(x), int(y)), BUTTON_RADIUS_PX, (40, 40, 220), -1)
         cv2.putText(image, str(seq), (10, 30), cv2.FONT_HERSHEY_SIMPLEX, 1.0, (255, 255, 255), 2)
         ok, buf = cv2.imencode(".jpg", image)
         assert ok
@@ -284,18 +289,37 @@ class ProtocolDouble:
                 await self._send(ws, {"type": "target_started", "x": msg["x"], "y": msg["y"]})
                 return
             x, y = float(msg["x"]), float(msg["y"])
-            near = min(s.buttons_px, key=lambda b: (b[0] - x) ** 2 + (b[1] - y) ** 2)
-            snapped = (near[0] - x) ** 2 + (near[1] - y) ** 2 <= s.snap_radius_px**2
-            px, py = near if snapped else (x, y)
-            answer = {
-                "type": "target_preview",
-                "x": px,
-                "y": py,
-                "snapped": snapped,
-                "frame_seq": msg.get("frame_seq"),
-                "tap": [x, y],
-            }
+            answer = self._preview(x, y, msg.get("snap_radius_px"))
+            answer.update(type="target_preview", frame_seq=msg.get("frame_seq"), tap=[x, y])
+            if "error" in answer:
+                answer = {"type": "error", "message": answer["error"], "command": "target"}
             if s.hold_previews:
                 self.held_previews.append((ws, answer))
             else:
                 await self._send(ws, answer)
+
+    def _preview(self, x: float, y: float, reach_px: float | None) -> dict[str, Any]:
+        """As the server: the nearest button within the tap's reach, else a refusal (when the
+        client sent a reach) or the bare tap (when it did not)."""
+        s = self.s
+        if s.snap_radius_px <= 0:
+            return {"x": x, "y": y, "snapped": False}
+        reach = (
+            s.snap_radius_px
+            if reach_px is None
+            else min(max(reach_px, s.snap_radius_px), MAX_REACH_PX)
+        )
+        near = min(s.buttons_px, key=lambda b: (b[0] - x) ** 2 + (b[1] - y) ** 2)
+        distance = ((near[0] - x) ** 2 + (near[1] - y) ** 2) ** 0.5
+        if distance <= max(reach, BUTTON_RADIUS_PX):
+            button = {"x": near[0], "y": near[1], "radius_px": float(BUTTON_RADIUS_PX)}
+            return {
+                "x": near[0],
+                "y": near[1],
+                "snapped": True,
+                "button": button,
+                "snap_radius_px": reach,
+            }
+        if reach_px is not None:
+            return {"error": NO_BUTTON}
+        return {"x": x, "y": y, "snapped": False, "snap_radius_px": reach}

@@ -130,17 +130,17 @@ def find_buttons(
     return _group(ellipses)
 
 
-def snap_to_button(
+def nearest_button(
     image: np.ndarray, pixel: tuple[float, float], radius_px: float
-) -> tuple[float, float]:
-    """The centre of the button-like blob the tap was meant for, else the tap unchanged.
+) -> ButtonBlob | None:
+    """The button-like blob a tap at ``pixel`` was meant for, or None.
 
     A blob qualifies when its centre lies within ``radius_px`` of the tap or the tap falls
     inside it; the nearest centre wins (concentric outlines count as one blob).
     """
     x, y = float(pixel[0]), float(pixel[1])
     if radius_px <= 0:
-        return (x, y)
+        return None
     half = radius_px + MAX_RADIUS_PX + 4.0
     region = (
         math.floor(x - half),
@@ -156,4 +156,27 @@ def snap_to_button(
         key = (dist, -blob.support)
         if best is None or key < best[:2]:
             best = (dist, -blob.support, blob)
-    return best[2].center_px if best is not None else (x, y)
+    return best[2] if best is not None else None
+
+
+def snap_to_button(
+    image: np.ndarray, pixel: tuple[float, float], radius_px: float
+) -> tuple[float, float]:
+    """The centre of the blob ``nearest_button`` finds, else the tap unchanged."""
+    blob = nearest_button(image, pixel, radius_px)
+    return blob.center_px if blob is not None else (float(pixel[0]), float(pixel[1]))
+
+
+def reading_order(blobs: list[ButtonBlob]) -> list[ButtonBlob]:
+    """Rows from the top, each from the left: the order a scanning user expects.
+
+    A blob starts a new row when its centre lies lower than the row's first one by more than
+    that blob's radius, so a panel seen a little tilted still reads row by row.
+    """
+    rows: list[list[ButtonBlob]] = []
+    for blob in sorted(blobs, key=lambda b: b.center_px[1]):
+        if rows and blob.center_px[1] - rows[-1][0].center_px[1] <= blob.radius_px:
+            rows[-1].append(blob)
+        else:
+            rows.append([blob])
+    return [blob for row in rows for blob in sorted(row, key=lambda b: b.center_px[0])]

@@ -125,9 +125,9 @@ class CommandLayer:
 
     async def _target(self, req: TargetRequest, caller: Caller) -> Reply:
         if req.confirm:
-            started = await self.app.select_target(req.x, req.y, req.frame_seq)
+            started = await self.app.select_target(req.x, req.y, req.frame_seq, req.snap_radius_px)
             return Reply(started, 202, "target_started")
-        preview = await self.app.preview_target(req.x, req.y, req.frame_seq)
+        preview = await self.app.preview_target(req.x, req.y, req.frame_seq, req.snap_radius_px)
         return Reply(preview, 200, "target_preview")
 
     async def _cancel(self, _: EmptyRequest, caller: Caller) -> Reply:

@@ -27,18 +27,21 @@ class TargetRequest(Message):
     y: float
     frame_seq: int | None = None
     confirm: bool = True
+    # How far from a button the tap may land (image px, the finger's reach at the client's
+    # zoom); given, a tap on no button is refused. The server clamps it to a sane range.
+    snap_radius_px: float | None = Field(None, gt=0)
 
-    @field_validator("x", "y", mode="before")
+    @field_validator("x", "y", "snap_radius_px", mode="before")
     @classmethod
     def _number(cls, value: object) -> object:
         if isinstance(value, int) and not isinstance(value, bool):
             return float(value)
         return value
 
-    @field_validator("x", "y")
+    @field_validator("x", "y", "snap_radius_px")
     @classmethod
-    def _finite(cls, value: float) -> float:
-        if not math.isfinite(value):
+    def _finite(cls, value: float | None) -> float | None:
+        if value is not None and not math.isfinite(value):
             raise ValueError("must be a finite number")
         return value
 

@@ -14,6 +14,7 @@ from typing import Any
 from aiohttp import web
 
 from wheelarm.app import App
+from wheelarm.errors import TargetRejectedError
 from wheelarm.extensions import load_extensions
 from wheelarm.web.auth import make_auth_middleware
 from wheelarm.web.commands import Caller, CommandError
@@ -111,6 +112,19 @@ def build_routes(web_app: web.Application) -> None:
     @routes.get("/api/status")
     async def status(request: web.Request) -> web.Response:
         return web.Response(body=request.app[STATUS_KEY].json(), content_type="application/json")
+
+    @routes.get("/api/buttons")
+    async def buttons(request: web.Request) -> web.Response:
+        seq_text = request.query.get("frame_seq")
+        if seq_text is not None and not (seq_text.isdigit() and len(seq_text) <= 12):
+            return error(f"frame_seq must be a frame number (got {seq_text[:20]!r})", 400)
+        try:
+            body = await request.app[APP_KEY].list_buttons(
+                int(seq_text) if seq_text is not None else None
+            )
+        except TargetRejectedError as exc:
+            return error(str(exc), exc.status)
+        return web.json_response(body)
 
     for kind in ("target", "cancel", "stop", "power", "jog"):
         routes.post(f"/api/{kind}")(partial(run_command, kind=kind))
