@@ -1,21 +1,22 @@
 // The phone GUI: wires the live view, joysticks, keys, buttons and status to the wheelarm server.
 
+import { CloseUp } from "./closeup.js";
 import { Connection } from "./connection.js";
 import { Joystick } from "./joystick.js";
 import { KeyJog } from "./keyboard.js";
 import { Notice } from "./notice.js";
 import { forgetToken, storeToken, takeToken, tokenFromText } from "./pairing.js";
+import { PictureGestures } from "./picture_gestures.js";
 import { PowerOffQuestion } from "./power_question.js";
 import { SpeedChoice } from "./speed.js";
 import { READY_WORDS, TASK_STATES, details, headline } from "./status.js";
-import { LiveView } from "./video.js";
+import { LiveView, MAX_ZOOM } from "./video.js";
 
 const JOG_PERIOD_MS = 50; // 20 Hz while a stick is held; the server deadman is 0.3 s
-const TAP_SLOP_PX = 24; // a touch that wanders less than this is a tap, not a drag
-const TAP_MAX_MS = 2000;
 // A tap this near a button (CSS px on screen, whatever the zoom) chooses it: a shaking finger
 // misses by that much. The server finds the button; on a bare wall it says so.
 const REACH_CSS_PX = 32;
+const BUTTON_RADIUS_PX = 17; // a button's radius in the picture until the server says (frame px)
 const PREVIEW_WAIT_MS = 2000; // no answer by then: offer the raw tap point (a later answer still counts)
 const POWER_WAIT_MS = 4000;
 const STATUS_STALE_MS = 2000;
@@ -59,6 +60,9 @@ class Gui {
       $("no-image-why"),
       $("no-image-age"),
     );
+    this.view.onZoom = (zoom) => this.renderZoom(zoom);
+    this.closeUp = new CloseUp($("confirm-crop"));
+    this.quietAnswers = 0; // answers still to come for choices a double tap took back
     this.notice = new Notice($("notice"), $("status"));
     this.speed = new SpeedChoice($("speed"));
     this.question = new PowerOffQuestion(
@@ -128,13 +132,19 @@ class Gui {
         // A slow answer still moves the marker while the choice is open, if it is for this tap.
         if (this.previewAnswers(msg)) {
           clearTimeout(this.previewTimer);
-          this.showPreview(msg.x, msg.y, Boolean(msg.snapped), true);
+          this.showPreview(msg.x, msg.y, Boolean(msg.snapped), true, msg.button?.radius_px);
+        } else if (this.quietAnswers > 0) {
+          this.quietAnswers -= 1;
         }
         break;
       case "target_started":
         this.clearPreview();
         break;
       case "error":
+        if (msg.command === "target" && this.quietAnswers > 0 && this.preview?.phase !== "starting") {
+          this.quietAnswers -= 1; // the refusal of a tap that was half of a double tap
+          break;
+        }
         this.notify(msg.message || "The arm refused that command.");
         if (msg.command === "target") this.clearPreview();
         if (msg.command === "power") this.powerWanted = null;
@@ -231,6 +241,7 @@ class Gui {
     $("confirm").addEventListener("click", () => this.confirm());
     $("cancel").addEventListener("click", () => this.cancel());
     $("takeover").addEventListener("click", () => this.conn.send({ type: "takeover" }));
+    $("zoom").addEventListener("click", () => this.stepZoom());
   }
 
   stop() {
@@ -285,29 +296,49 @@ class Gui {
   // target ------------------------------------------------------------------------------
 
   bindVideo() {
-    const canvas = $("video");
-    let down = null;
-    canvas.addEventListener("pointerdown", (e) => {
-      if (e.isPrimary) down = { id: e.pointerId, x: e.clientX, y: e.clientY, t: performance.now() };
+    this.gestures = new PictureGestures(this.view, {
+      tap: (x, y) => this.tap(x, y),
+      doubleTap: (x, y) => this.doubleTap(x, y),
     });
-    canvas.addEventListener("pointerup", (e) => {
-      if (!down || e.pointerId !== down.id) return;
-      const d = down;
-      down = null;
-      const moved = Math.hypot(e.clientX - d.x, e.clientY - d.y);
-      // The touch-down point is what the user aimed at; tremor moves the lift-off point.
-      if (moved < TAP_SLOP_PX && performance.now() - d.t < TAP_MAX_MS) this.tap(d.x, d.y);
-    });
-    canvas.addEventListener("pointercancel", () => {
-      down = null;
-    });
-    canvas.addEventListener("contextmenu", (e) => e.preventDefault());
   }
 
   tap(clientX, clientY) {
     if (!this.mayChoose()) return;
     const p = this.view.pixelAt(clientX, clientY);
     if (p) this.choose(p.x, p.y);
+  }
+
+  /** Zoom in there, or back out: the first tap's choice is taken back, it was half of this. */
+  doubleTap(clientX, clientY) {
+    if (this.preview && this.preview.phase !== "starting") {
+      if (!this.preview.answered) this.quietAnswers += 1;
+      this.clearPreview();
+      this.render();
+    }
+    this.notice.clear();
+    const at = this.view.pixelAt(clientX, clientY);
+    if (this.view.zoom > 1 || !at) this.view.setZoom(1);
+    else this.view.setZoom(2, at);
+  }
+
+  /** The zoom button: 1×, 2×, 3×, then the whole picture again; around the choice if any. */
+  stepZoom() {
+    const zoom = this.view.zoom;
+    const next = zoom >= MAX_ZOOM ? 1 : Math.floor(zoom) + 1;
+    const p = this.preview;
+    this.view.setZoom(next, p && this.view.zoom === 1 ? { x: p.x, y: p.y } : undefined);
+  }
+
+  renderZoom(zoom) {
+    const level = `${Math.round(zoom * 10) / 10}×`;
+    setText($("zoom-text"), zoom > 1 ? `Zoom ${level}` : "Zoom");
+    $("zoom").setAttribute("aria-pressed", String(zoom > 1));
+    $("video").setAttribute(
+      "aria-label",
+      zoom > 1
+        ? `Live camera picture, enlarged ${level}: tap a button in it to choose it`
+        : "Live camera picture: tap a button in it to choose it",
+    );
   }
 
   /** Whether a button may be chosen now; says why not. */
@@ -343,6 +374,7 @@ class Gui {
       reachPx,
       snapped: false,
       answered: false,
+      frame: this.view.snapshot(), // the picture the user chose in, for the close-up
     };
     this.view.setMarker({ x, y, kind: "pending" });
     this.conn.send({ type: "target", x, y, frame_seq: seq, confirm: false, snap_radius_px: reachPx });
@@ -361,10 +393,13 @@ class Gui {
     return Math.abs(msg.tap[0] - p.tap[0]) < 0.05 && Math.abs(msg.tap[1] - p.tap[1]) < 0.05;
   }
 
-  showPreview(x, y, snapped, answered) {
+  showPreview(x, y, snapped, answered, radiusPx = BUTTON_RADIUS_PX) {
     if (!this.preview) return;
     this.preview = { ...this.preview, phase: "shown", x, y, snapped, answered };
     this.view.setMarker({ x, y, kind: "preview" });
+    // The close-up goes to the bottom corner away from the ring, so it hides neither.
+    const left = this.view.onCanvas(x, y)[0] > this.view.canvas.width / 2;
+    this.closeUp.show(this.preview.frame, x, y, radiusPx, left);
     this.render();
   }
 
@@ -372,6 +407,7 @@ class Gui {
     clearTimeout(this.previewTimer);
     this.preview = null;
     this.view.setMarker(null);
+    this.closeUp.clear();
   }
 
   // joysticks ---------------------------------------------------------------------------

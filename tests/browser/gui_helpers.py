@@ -78,18 +78,24 @@ class Phone:
         assert box is not None, "the video element is not laid out"
         return box
 
+    def zoom(self) -> tuple[float, float, float]:
+        """The picture's zoom and the frame pixel at its top-left corner (``data-zoom``)."""
+        text = self.attr("video", "data-zoom") or "1 0 0"
+        zoom, x0, y0 = (float(v) for v in text.split())
+        return zoom, x0, y0
+
     def video_point(self, u: float, v: float, width: int, height: int) -> tuple[float, float]:
-        """Client point over frame pixel (u, v): the video element maps linearly to the frame."""
+        """Client point over frame pixel (u, v): the video element maps linearly to the part of
+        the frame it shows (all of it, unless zoomed)."""
         box = self.video_box()
-        return box["x"] + u / width * box["width"], box["y"] + v / height * box["height"]
+        zoom, x0, y0 = self.zoom()
+        fx, fy = (u - x0) * zoom / width, (v - y0) * zoom / height
+        return box["x"] + fx * box["width"], box["y"] + fy * box["height"]
 
     def image_px_per_css_px(self) -> float:
-        return float(
-            self.page.evaluate(
-                "(() => { const c = document.querySelector('[data-testid=video]');"
-                " return c.width / c.getBoundingClientRect().width; })()"
-            )
-        )
+        """Frame pixels per CSS pixel of the picture, at its zoom."""
+        width = self.video_box()["width"]
+        return float(self.attr("video", "width") or 0) / self.zoom()[0] / width
 
     def stick(self, testid: str) -> tuple[float, float, float]:
         """Centre x, y and radius of a joystick zone, in client pixels."""

@@ -47,6 +47,14 @@ def confirming(phone: Phone, double: ProtocolDouble) -> None:
     phone.page.wait_for_selector("[data-testid=confirm]:not([disabled])")
 
 
+def zoomed_confirming(phone: Phone, double: ProtocolDouble) -> None:
+    """Zoomed in 2×, a button chosen: the card asks, the close-up shows the button."""
+    phone.page.click("[data-testid=zoom]")
+    phone.wait_attr("video", "data-zoom", "2 160 120")
+    confirming(phone, double)
+    phone.page.wait_for_selector("[data-testid=confirm-crop]", state="visible")
+
+
 def pressing(phone: Phone, double: ProtocolDouble) -> None:
     double.s.state, double.s.camera_m = "pressing", [0.0, 0.01, 0.09]
     phone.page.wait_for_selector("#task-steps li.current")
@@ -88,6 +96,7 @@ def no_image(phone: Phone, double: ProtocolDouble) -> None:
 STATES: dict[str, Callable[[Phone, ProtocolDouble], None]] = {
     "ready": ready,
     "confirming": confirming,
+    "zoomed, confirming with a close-up": zoomed_confirming,
     "pressing": pressing,
     "failed": failed,
     "arm off": arm_off,

@@ -1,5 +1,5 @@
 """Issue 18: choosing a button with a hand that shakes: a tap near a button chooses it, a tap on
-the bare wall is refused with a hint, at any zoom."""
+the bare wall is refused with a hint, at any zoom; the zoom itself; the close-up to confirm."""
 
 from __future__ import annotations
 
@@ -13,7 +13,21 @@ pytestmark = pytest.mark.browser
 
 TOKEN = "choosing-token"
 MISS_CSS_PX = 25.0  # how far a shaking finger lands from the button's centre
-WALL_PX = (560.0, 80.0)  # frame pixels far from every button of the double
+BUTTON_PX = (320.0, 240.0)  # a button of the double, in sight at 1× and 2× around the centre
+WALL_PX = (400.0, 300.0)  # frame pixels ~100 px from every button of the double
+# Pointer events at once, in one task of the page: a double tap or a pinch as the page sees it,
+# whatever the machine's speed (a double tap is two taps within 350 ms).
+GESTURE_JS = """
+([steps]) => {
+  const canvas = document.querySelector('[data-testid=video]');
+  for (const [type, id, x, y] of steps) {
+    canvas.dispatchEvent(new PointerEvent(type, {
+      pointerId: id, isPrimary: id === 1, clientX: x, clientY: y, bubbles: true,
+      pointerType: 'touch',
+    }));
+  }
+}
+"""
 
 
 @pytest.fixture
@@ -48,6 +62,84 @@ def check_near_and_far(phone: Phone, button: tuple[float, float]) -> None:
     assert phone.page.is_visible("[data-testid=joystick-translate]")
 
 
-def test_a_tap_near_a_button_chooses_it_and_a_bare_wall_is_refused(phone: Phone) -> None:
-    check_near_and_far(phone, (320.0, 240.0))
+def gesture(phone: Phone, steps: list[tuple[str, int, float, float]]) -> None:
+    phone.page.evaluate(GESTURE_JS, [steps])
+
+
+def closeup_centre_rgb(phone: Phone) -> list[int]:
+    return list(
+        phone.page.evaluate(
+            "(() => { const c = document.querySelector('[data-testid=confirm-crop]');"
+            " return [...c.getContext('2d').getImageData(c.width / 2, c.height / 2, 1, 1).data]"
+            ".slice(0, 3); })()"
+        )
+    )
+
+
+def test_near_a_button_chooses_it_a_bare_wall_is_refused_at_1x_and_2x(phone: Phone) -> None:
+    check_near_and_far(phone, BUTTON_PX)
+    phone.page.touchscreen.tap(*center(phone, "zoom"))
+    phone.wait_attr("video", "data-zoom", "2 160 120")  # around the picture's centre
+    assert phone.page.inner_text("[data-testid=zoom]") == "Zoom 2×"
+    assert phone.attr("zoom", "aria-pressed") == "true"
+    check_near_and_far(phone, BUTTON_PX)
     assert phone.js_errors == []
+
+
+def test_the_confirm_card_shows_a_close_up_of_the_chosen_button(phone: Phone) -> None:
+    tap_beside(phone, *BUTTON_PX, MISS_CSS_PX)
+    phone.page.wait_for_selector("[data-testid=confirm-crop]", state="visible")
+    centre = (phone.attr("confirm-crop", "data-centre") or "").split()
+    assert (float(centre[0]), float(centre[1])) == BUTTON_PX
+    r, g, b = closeup_centre_rgb(phone)
+    assert r > 150 and g < 100 and b < 100, "the close-up's middle is the (red) button"
+    crop = phone.page.locator("[data-testid=confirm-crop]").bounding_box()
+    assert crop is not None and min(crop["width"], crop["height"]) >= 80
+    phone.page.click("[data-testid=cancel]")
+    phone.page.wait_for_selector("[data-testid=confirm-crop]", state="hidden")
+
+
+def test_double_tap_pinch_and_drag_zoom_and_move_the_picture(phone: Phone) -> None:
+    x, y = phone.video_point(480.0, 360.0, 640, 480)
+    double_tap = [("pointerdown", 1, x, y), ("pointerup", 1, x, y)] * 2
+    gesture(phone, double_tap)
+    phone.wait_attr("video", "data-zoom", "2 320 240")  # around the tapped point, in the frame
+    assert phone.page.is_hidden("[data-testid=confirm]"), "the double tap chose nothing"
+    # Drag the enlarged picture 40 CSS px to the left: the window moves right, to the frame's edge.
+    k = phone.image_px_per_css_px()
+    x, y = phone.video_point(400.0, 300.0, 640, 480)
+    gesture(
+        phone,
+        [("pointerdown", 1, x, y), ("pointermove", 1, x - 30, y), ("pointerup", 1, x - 30, y)],
+    )
+    assert phone.zoom()[1] == pytest.approx(320.0, abs=0.2), "the window stays inside the frame"
+    gesture(
+        phone,
+        [("pointerdown", 1, x, y), ("pointermove", 1, x + 40, y), ("pointerup", 1, x + 40, y)],
+    )
+    assert phone.zoom()[1] == pytest.approx(320.0 - 40 * k + 0, abs=0.5)
+    gesture(phone, double_tap[:2] * 2)  # a double tap on the enlarged picture shows all of it
+    phone.wait_attr("video", "data-zoom", "1 0 0")
+    # Two fingers spreading from 40 to 100 CSS px apart: 2.5×.
+    cx, cy = phone.video_point(320.0, 240.0, 640, 480)
+    gesture(
+        phone,
+        [
+            ("pointerdown", 1, cx - 20, cy),
+            ("pointerdown", 2, cx + 20, cy),
+            ("pointermove", 1, cx - 50, cy),
+            ("pointermove", 2, cx + 50, cy),
+            ("pointerup", 1, cx - 50, cy),
+            ("pointerup", 2, cx + 50, cy),
+        ],
+    )
+    assert phone.zoom()[0] == pytest.approx(2.5, abs=0.05)
+    assert phone.page.is_hidden("[data-testid=confirm]"), "a pinch chose nothing"
+    assert phone.sent_of("target") == [] or all(not t["confirm"] for t in phone.sent_of("target"))
+    assert phone.js_errors == []
+
+
+def center(phone: Phone, testid: str) -> tuple[float, float]:
+    box = phone.page.locator(f"[data-testid={testid}]").bounding_box()
+    assert box is not None
+    return box["x"] + box["width"] / 2, box["y"] + box["height"] / 2

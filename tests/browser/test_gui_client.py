@@ -153,7 +153,8 @@ def test_tap_maps_linearly_to_the_pixel_of_the_frame_on_screen(
         "() => document.addEventListener('pointerdown', () => { window.seqAtTouch ="
         " Number(document.querySelector('[data-testid=video]').dataset.frameSeq); }, true)"
     )
-    for u, v in [(40.0, 30.0), (600.0, 70.0), (333.0, 444.0)]:
+    # Not under the Zoom button (top right): a touch there is the button's.
+    for u, v in [(40.0, 30.0), (600.0, 150.0), (333.0, 444.0)]:
         before = len(p.sent_of("target"))
         p.page.touchscreen.tap(*p.video_point(u, v, 640, 480))
         p.page.wait_for_selector("[data-testid=confirm]:not([disabled])")
