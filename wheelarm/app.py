@@ -29,6 +29,7 @@ from wheelarm.drivers import (
     create_driver,
 )
 from wheelarm.errors import HardwareFaultError, TargetRejectedError
+from wheelarm.give_way import GiveWay
 from wheelarm.kinematics import ArmModel
 from wheelarm.priority import worker_pool
 from wheelarm.range_window import RangeWindow
@@ -147,6 +148,7 @@ class App:
         self.contact = await self._start_driver("contact")
         self.arm = await self._start_driver("arm")
         self._stack.callback(self.arm.emergency_stop)
+        give_way = GiveWay(1.0 / self.config.control.rate_hz)
         self.vision = VisionPipeline(
             self.config,
             self.clock,
@@ -154,6 +156,7 @@ class App:
             self.topics.ranges,
             self.topics.joints,
             executor=self._mapper_pool,
+            give_way=give_way,
         )
         if self._mapper_pool is not None:
             self._stack.callback(self._mapper_pool.shutdown, wait=False, cancel_futures=True)
@@ -170,6 +173,7 @@ class App:
             frames=topics.frames,
             contact=self.contact,
             contacts=topics.contacts,
+            give_way=give_way,
         )
         self.model = self.control.model
         self._spawn_stages()

@@ -20,6 +20,7 @@ from wheelarm.control.pbvs import TargetCam
 from wheelarm.drivers import Frame, JointState
 from wheelarm.errors import HardwareFaultError
 from wheelarm.geometry import invert
+from wheelarm.give_way import DECAY, GiveWay
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
 
@@ -36,11 +37,14 @@ class Rig:
 
 @asynccontextmanager
 async def running(
-    config: Config, model: ArmModel, arm_cls: type[IdealArm] = IdealArm
+    config: Config,
+    model: ArmModel,
+    arm_cls: type[IdealArm] = IdealArm,
+    give_way: GiveWay | None = None,
 ) -> AsyncIterator[Rig]:
     clock = LockstepClock()
     arm = arm_cls(clock, config, HOME)
-    loop = ControlLoop(arm, clock, config, model=model)
+    loop = ControlLoop(arm, clock, config, model=model, give_way=give_way)
     statuses: list[ControlStatus] = []
 
     async def record() -> None:
@@ -402,6 +406,44 @@ class FlakyArm(IdealArm):
         if self.broken:
             raise HardwareFaultError("servo bus timeout")
         return await super().read_state()
+
+
+class SlowArm(IdealArm):
+    """An ideal arm whose reads take most of a period while ``slow`` (a starved host)."""
+
+    slow = False
+
+    async def read_state(self) -> JointState:
+        if self.slow:
+            await self.clock.sleep(0.035)
+        return await super().read_state()
+
+
+async def test_late_writer_periods_make_the_vision_give_way(
+    config: Config, model: ArmModel
+) -> None:
+    period_s = 1.0 / config.control.rate_hz
+    give_way = GiveWay(period_s)
+    async with running(config, model, SlowArm, give_way) as rig:
+        await rig.clock.advance(0.5)
+        assert give_way.late_cycles == 0
+        assert give_way.admits(0, rig.clock.now()) and give_way.interval_s == 0.0
+        rig.arm.slow = True
+        await rig.clock.advance(0.5)
+        late = give_way.late_cycles
+        # Every period now takes two ticks: each one is late, and the writer counts overruns.
+        assert late >= 0.5 / (3 * period_s)
+        assert rig.statuses[-1].overruns > 0
+        assert give_way.admits(1, rig.clock.now()) and give_way.interval_s > 0.0
+        assert not give_way.admits(2, rig.clock.now() + 0.01)
+        rig.arm.slow = False
+        await rig.clock.advance(0.5)
+        assert give_way.late_cycles <= late + 1  # the period the slowness ended in
+        give_way.admits(3, rig.clock.now())
+        widest_s = give_way.interval_s
+        await rig.clock.advance(0.1)
+        give_way.admits(4, rig.clock.now())
+        assert give_way.interval_s == pytest.approx(widest_s * DECAY)  # on time: closing
 
 
 async def test_hardware_error_halts_and_faults_until_resumed(

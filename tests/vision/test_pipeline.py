@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import itertools
 import math
 from collections.abc import AsyncIterator
 from dataclasses import dataclass, replace
@@ -17,9 +18,10 @@ from wheelarm.config import load_config
 from wheelarm.drivers import DriverContext, Frame, JointState, NoOptions, RangeReading
 from wheelarm.errors import TargetRejectedError
 from wheelarm.geometry import invert
+from wheelarm.give_way import MAX_INTERVAL_S, GiveWay
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
-from wheelarm.vision.pipeline import VisionPipeline
+from wheelarm.vision.pipeline import CameraPose, VisionPipeline
 from wheelarm.vision.scale import ScaleEstimator
 from wheelarm.vision.sift_tracker import TrackResult
 from wheelarm.vision.sonar_footprint import beam_foot
@@ -270,3 +272,37 @@ async def test_a_touch_measures_ptam_rate_afresh_after_the_idle_trickle(rig: Rig
     await clock.advance(1.0)
     busy_fps = pipeline.pose_rate.fps(clock.now())
     assert busy_fps is not None and busy_fps > 20.0
+
+
+async def test_while_the_vision_gives_way_tracker_and_mapper_share_its_frames(rig: Rig) -> None:
+    world, pipeline, clock = rig.world, rig.pipeline, rig.clock
+    gate = GiveWay(0.02)
+    pipeline.give_way = gate
+    worked: dict[str, list[int]] = {"sift": [], "ptam": []}
+    sift_step, ptam_step = pipeline.sift_step, pipeline.ptam_step
+
+    def sift(frame: Frame, hint: tuple[float, float] | None) -> TrackResult:
+        worked["sift"].append(frame.seq)
+        return sift_step(frame, hint)
+
+    def ptam(frame: Frame, prior: np.ndarray | None) -> CameraPose:
+        worked["ptam"].append(frame.seq)
+        return ptam_step(frame, prior)
+
+    pipeline.sift_step, pipeline.ptam_step = sift, ptam  # type: ignore[method-assign]
+    pixel = next(b["pixel"] for b in world.truth()["buttons"] if b["pixel"] is not None)  # type: ignore[attr-defined]
+    selected = rig.frames.latest().seq  # type: ignore[union-attr]
+    await pipeline.select(tuple(pixel), selected)
+    for _ in range(200):  # a control loop that stays late, told more often than frames come
+        gate.note_period(0.05)
+        await clock.advance(0.01)
+    assert gate.interval_s == pytest.approx(MAX_INTERVAL_S)
+    sift_seqs = [s for s in worked["sift"] if s > selected]
+    ptam_seqs = [s for s in worked["ptam"] if s > selected]
+    assert len(sift_seqs) >= 3
+    assert set(sift_seqs) <= set(ptam_seqs)  # every fix has its frame's pose to pair with
+    # 2 s at 30 frames/s, but once the gap is open only about two frames a second.
+    assert len(sift_seqs) <= 2.0 / MAX_INTERVAL_S + 2
+    frame_s = 1.0 / pipeline.config.sim.camera_fps
+    gaps_s = [(b - a) * frame_s for a, b in itertools.pairwise(sift_seqs)]
+    assert all(g >= MAX_INTERVAL_S - 1e-9 for g in gaps_s[1:])

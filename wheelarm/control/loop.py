@@ -66,6 +66,7 @@ from wheelarm.control.pbvs import CameraTarget, GuardedMove, PbvsController, Pbv
 from wheelarm.control.servo import Limit, MotionStatus, ResolvedRate, ServoResult, Twist
 from wheelarm.drivers import ArmDriver, ContactDriver, ContactReading, Frame, JointState
 from wheelarm.errors import HardwareFaultError, WheelarmError
+from wheelarm.give_way import GiveWay
 from wheelarm.joint_history import JointHistory, camera_motion
 from wheelarm.kinematics import ArmModel
 from wheelarm.topics import Topic
@@ -199,8 +200,11 @@ class ControlLoop:
         frames: Topic[Frame] | None = None,
         contact: ContactDriver | None = None,
         contacts: Topic[ContactReading] | None = None,
+        give_way: GiveWay | None = None,
     ) -> None:
         self.arm = arm
+        # Told every writer period, so that the vision takes fewer frames while cycles run late.
+        self.give_way = give_way
         # The finger sensor, read by the writer every cycle (None: no contact safety, tests).
         self.contact = contact
         self.contacts: Topic[ContactReading] = contacts or Topic("contacts")
@@ -408,6 +412,8 @@ class ControlLoop:
             if last_wake is not None:
                 self._last_period_s = woke - last_wake
                 self._periods.append(self._last_period_s)
+                if self.give_way is not None:
+                    self.give_way.note_period(self._last_period_s)
                 self._period_count += 1
             last_wake = woke
             try:

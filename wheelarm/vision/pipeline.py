@@ -19,6 +19,7 @@ from wheelarm.clock import Clock, wait_for
 from wheelarm.config import Config
 from wheelarm.drivers import Frame, JointState, RangeReading
 from wheelarm.errors import TargetRejectedError
+from wheelarm.give_way import GiveWay
 from wheelarm.inline_executor import InlineExecutor
 from wheelarm.joint_history import JointHistory, camera_motion
 from wheelarm.kinematics import ArmModel
@@ -163,12 +164,14 @@ class VisionPipeline:
         joints: Topic[JointState],
         executor: Executor | None = None,
         ptam: Ptam | None = None,
+        give_way: GiveWay | None = None,
     ) -> None:
         self.config = config
         self.clock = clock
         self.frames = frames
         self.ranges = ranges
         self.joints = joints
+        self.give_way = give_way
         self.target_px: Topic[TargetPixel] = Topic("target_px")
         self.camera_pose: Topic[CameraPose] = Topic("camera_pose")
         self.scale: Topic[ScaleStatus] = Topic("scale")
@@ -266,7 +269,7 @@ class VisionPipeline:
             version, frame = await self.frames.next(version)
             self._remember_frame(frame)
             selection = self._selection
-            if selection is None or frame.seq <= selection.seq:
+            if selection is None or frame.seq <= selection.seq or not self._admits(frame):
                 continue
             hint = self._motion_hint(frame.stamp_s)
             result = await self.clock.run_blocking(self.sift_step, frame, hint)
@@ -318,6 +321,9 @@ class VisionPipeline:
         base = project_points((ray * depth)[None], self.config.camera_model)[0]
         return float(pix[0] - base[0]), float(pix[1] - base[1])
 
+    def _admits(self, frame: Frame) -> bool:
+        return self.give_way is None or self.give_way.admits(frame.seq, frame.stamp_s)
+
     def _idle_skip(self, q: np.ndarray | None) -> bool:
         """No target and a still arm: PTAM only checks in now and then."""
         if self._selection is not None or q is None or self._ptam_q is None:
@@ -330,7 +336,7 @@ class VisionPipeline:
         while True:
             version, frame = await self.frames.next(version)
             q = self._joint_history.at(frame.stamp_s)
-            if self._idle_skip(q):
+            if self._idle_skip(q) or not self._admits(frame):
                 continue
             self._ptam_q, self._ptam_s = q, self.clock.now()
             prior = None if q is None else self.arm.forward(q, "camera")
