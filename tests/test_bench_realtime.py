@@ -61,6 +61,7 @@ def test_the_whole_app_cpu_is_measured_idle_and_tracking() -> None:
     [
         (["--cpu-budget", "0.5"], "needs --realtime"),
         (["--realtime", "--cpu-budget", "1.5"], "fraction of one core"),
+        (["--watch"], "--watch belongs to"),
     ],
 )
 def test_bench_refuses_a_budget_it_cannot_hold(

@@ -129,6 +129,8 @@ class App:
         self._started = False
         self._recent_ranges = RangeWindow()
         self.buttons = ButtonChoice(self.clock, config.vision.snap_radius_px)
+        # Told by the control loop how it keeps time; the vision and the stream shed work by it.
+        self.give_way = GiveWay(1.0 / config.control.rate_hz)
 
     # lifecycle -----------------------------------------------------------------------------
 
@@ -148,7 +150,6 @@ class App:
         self.contact = await self._start_driver("contact")
         self.arm = await self._start_driver("arm")
         self._stack.callback(self.arm.emergency_stop)
-        give_way = GiveWay(1.0 / self.config.control.rate_hz)
         self.vision = VisionPipeline(
             self.config,
             self.clock,
@@ -156,7 +157,7 @@ class App:
             self.topics.ranges,
             self.topics.joints,
             executor=self._mapper_pool,
-            give_way=give_way,
+            give_way=self.give_way,
         )
         if self._mapper_pool is not None:
             self._stack.callback(self._mapper_pool.shutdown, wait=False, cancel_futures=True)
@@ -173,7 +174,7 @@ class App:
             frames=topics.frames,
             contact=self.contact,
             contacts=topics.contacts,
-            give_way=give_way,
+            give_way=self.give_way,
         )
         self.model = self.control.model
         self._spawn_stages()

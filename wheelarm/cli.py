@@ -108,6 +108,11 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="F",
         help="task --realtime: hold the app to this fraction of one core (Linux cgroups, root)",
     )
+    bench.add_argument(
+        "--watch",
+        action="store_true",
+        help="task --realtime: a phone watches the video all along, as a user does",
+    )
 
     cal = sub.add_parser(
         "calibrate", parents=[common], help="calibrate the camera, the joints or the finger"
@@ -342,6 +347,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise SystemExit("wheelarm bench: --presses belongs to `bench soak`")
     if args.cpu_budget is not None and not args.realtime:
         raise SystemExit("wheelarm bench: --cpu-budget needs --realtime (lockstep time waits)")
+    if args.watch and not (args.realtime and args.which == "task"):
+        raise SystemExit("wheelarm bench: --watch belongs to `bench task --realtime`")
     if args.which == "control":
         from wheelarm.bench.control import run_control_bench
 
@@ -375,6 +382,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             trials=args.trials or 20,
             cpu_budget=args.cpu_budget,
             calibrate_finger=not args.no_finger_calibration,
+            watch=args.watch,
         )
     else:
         from wheelarm.bench.task import run_task_bench

@@ -30,6 +30,7 @@ import numpy as np
 
 from wheelarm.app import TaskOutcome
 from wheelarm.bench.cpu_budget import CpuBudget
+from wheelarm.bench.stream_client import StreamClient
 from wheelarm.bench.task import (
     PreparedTrial,
     Timeline,
@@ -210,11 +211,13 @@ def realtime_trial(
     cpu_budget: float | None,
     calibrate_finger: bool = True,
     idle_s: float = 0.0,
+    watch: bool = False,
 ) -> dict[str, Any]:
     """One trial on the wall clock; the per-trial record (the lockstep one plus timing).
 
     With ``idle_s`` the app is first left alone that long (no target, no request) and its CPU
-    use then is the record's ``idle_cpu`` (cores).
+    use then is the record's ``idle_cpu`` (cores). With ``watch`` a phone watches the video
+    all along, as a user does (``stream_kb``: what it received).
     """
     started = time.perf_counter()
     prepared = prepare_trial(config, seed, calibrate_finger)
@@ -223,7 +226,14 @@ def realtime_trial(
         budget = CpuBudget.create(cpu_budget, APP_CORE, f"wheelarm-bench-{os.getpid()}")
     try:
         with served_app(config_path, overrides, seed, prepared, budget) as (api, app):
-            record = _drive(api, app, budget, config, seed, prepared, idle_s)
+            watcher = StreamClient(api.base, TOKEN) if watch else None
+            try:
+                record = _drive(api, app, budget, config, seed, prepared, idle_s)
+            finally:
+                if watcher is not None:
+                    watcher.close()
+            if watcher is not None:
+                record["stream_kb"] = round(watcher.bytes_read / 1024)
             if not record["success"]:
                 # What the app logged is the first thing to read about a failed trial.
                 lines = [line.rstrip() for line in app.lines if "aiohttp.access" not in line]
@@ -346,6 +356,7 @@ def run_realtime_bench(
     cpu_budget: float | None,
     seed: int | None = None,
     calibrate_finger: bool = True,
+    watch: bool = False,
 ) -> dict[str, Any]:
     """``trials`` wall-clock trials one after another; the benchmark's JSON object."""
     if trials < 1:
@@ -357,7 +368,13 @@ def run_realtime_bench(
     for i in range(trials):
         try:
             record = realtime_trial(
-                config, config_path, overrides, first + i, cpu_budget, calibrate_finger
+                config,
+                config_path,
+                overrides,
+                first + i,
+                cpu_budget,
+                calibrate_finger,
+                watch=watch,
             )
         except Exception as exc:
             record = _empty_record(first + i, "error", f"{type(exc).__name__}: {exc}")
@@ -368,6 +385,7 @@ def run_realtime_bench(
     rates = [r["control_rate_hz"] for r in records if r.get("control_rate_hz") is not None]
     result.update(
         cpu_budget=cpu_budget,
+        watched=watch,
         vision_fps=_percentile([r["vision_fps"] for r in records if r.get("vision_fps")], 50),
         vision_latency_s=_percentile(
             [r["vision_latency_s"] for r in records if r.get("vision_latency_s")], 95

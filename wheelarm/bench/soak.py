@@ -5,14 +5,13 @@ from __future__ import annotations
 import asyncio
 import os
 import sys
-import threading
 import time
-import urllib.request
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from wheelarm.app import TaskOutcome
+from wheelarm.bench.stream_client import StreamClient
 from wheelarm.bench.task import (
     STEP_S,
     PreparedTrial,
@@ -139,35 +138,6 @@ async def _lockstep_soak(
     finally:
         await app.stop()
     return records
-
-
-class StreamClient:
-    """A phone watching: reads ``/stream.mjpg`` as fast as it comes, in a thread of its own."""
-
-    def __init__(self, base_url: str, token: str) -> None:
-        self.request = urllib.request.Request(
-            f"{base_url}/stream.mjpg", headers={"Authorization": f"Bearer {token}"}
-        )
-        self.bytes_read = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._read, name="stream client", daemon=True)
-        self._thread.start()
-
-    def _read(self) -> None:
-        while not self._stop.is_set():
-            try:
-                with urllib.request.urlopen(self.request, timeout=10) as stream:
-                    while not self._stop.is_set():
-                        chunk = stream.read(65536)
-                        if not chunk:
-                            break
-                        self.bytes_read += len(chunk)
-            except OSError:
-                self._stop.wait(0.5)  # the app restarting or busy: watch again, as a phone does
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=15)
 
 
 def _realtime_soak(

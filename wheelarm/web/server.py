@@ -157,7 +157,13 @@ def create_web_app(app: App, start_app: bool = True) -> web.Application:
     web_app[APP_KEY] = app
     # Drawn first, under the vision's overlay that app.start() adds.
     app.overlays.append(FingerPathOverlay(app))
-    encoder = FrameEncoder(app.topics.frames, app.clock, app.config.web.jpeg_quality, app.overlays)
+    encoder = FrameEncoder(
+        app.topics.frames,
+        app.clock,
+        app.config.web.jpeg_quality,
+        app.overlays,
+        give_way=app.give_way,
+    )
     web_app[ENCODER_KEY] = encoder
     web_app[WS_KEY] = WebSocketHandler(app, encoder)
     web_app[STATUS_KEY] = StatusCache(app, web_app[WS_KEY])

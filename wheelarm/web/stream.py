@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import socket
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -14,11 +15,15 @@ from aiohttp import web
 
 from wheelarm.clock import Clock
 from wheelarm.drivers import Frame
+from wheelarm.give_way import GiveWay
 from wheelarm.topics import Topic
 
 Overlay = Callable[[np.ndarray, Frame], None]
 
 BOUNDARY = "wheelarmframe"
+# The stream is shed before tracking: while the vision takes a frame every interval, the stream
+# encodes one every this many intervals.
+STREAM_SHED_FACTOR = 2.0
 
 
 @dataclass(frozen=True)
@@ -49,8 +54,11 @@ class FrameEncoder:
         clock: Clock,
         quality: int,
         overlays: list[Overlay] | None = None,
+        give_way: GiveWay | None = None,
     ) -> None:
         self.frames = frames
+        self.give_way = give_way
+        self._encoded_stamp_s = -math.inf
         self.clock = clock
         self.quality = quality
         self.overlays: list[Overlay] = overlays if overlays is not None else []
@@ -83,6 +91,11 @@ class FrameEncoder:
         self.encoded.publish(encoded)
         return encoded
 
+    def _shed(self, frame: Frame) -> bool:
+        """While the vision gives way, the stream gives more: one frame per two of its gaps."""
+        gap_s = 0.0 if self.give_way is None else STREAM_SHED_FACTOR * self.give_way.interval_s
+        return frame.stamp_s - self._encoded_stamp_s < gap_s
+
     async def run(self) -> None:
         version = self.frames.version
         while True:
@@ -91,8 +104,9 @@ class FrameEncoder:
                 await self._viewer_added.wait()
             version, frame = await self.frames.next(version)
             done = self.encoded.latest()
-            if done is not None and done.seq == frame.seq:
+            if (done is not None and done.seq == frame.seq) or self._shed(frame):
                 continue
+            self._encoded_stamp_s = frame.stamp_s
             encoded = await self.clock.run_blocking(
                 encode_frame, frame, self.overlays, self.quality
             )
