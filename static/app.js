@@ -8,6 +8,7 @@ import { Notice } from "./notice.js";
 import { forgetToken, storeToken, takeToken, tokenFromText } from "./pairing.js";
 import { PictureGestures } from "./picture_gestures.js";
 import { PowerOffQuestion } from "./power_question.js";
+import { DWELL_CHOICES_S, Scanning } from "./scanning.js";
 import { SpeedChoice } from "./speed.js";
 import { READY_WORDS, TASK_STATES, details, headline } from "./status.js";
 import { LiveView, MAX_ZOOM } from "./video.js";
@@ -63,6 +64,13 @@ class Gui {
     this.view.onZoom = (zoom) => this.renderZoom(zoom);
     this.closeUp = new CloseUp($("confirm-crop"));
     this.quietAnswers = 0; // answers still to come for choices a double tap took back
+    this.scanning = new Scanning({
+      list: () => this.listButtons(),
+      offer: (button) => this.offer(button),
+      say: (text) => setText($("scan-text"), text),
+      changed: () => this.render(),
+    });
+    this.swallowSpaceUp = false; // a switch press taken by the scan: its key-up clicks nothing
     this.notice = new Notice($("notice"), $("status"));
     this.speed = new SpeedChoice($("speed"));
     this.question = new PowerOffQuestion(
@@ -111,7 +119,10 @@ class Gui {
         this.controllerId = msg.controller_id ?? null;
         this.controller = Boolean(msg.controller);
         if (msg.width && msg.height) this.view.setFrameSize(msg.width, msg.height);
-        if (!this.controller) this.releaseSticks();
+        if (!this.controller) {
+          this.releaseSticks();
+          this.scanning.stop();
+        }
         break;
       case "status":
         this.status = msg;
@@ -120,8 +131,12 @@ class Gui {
         if ("controller_id" in msg) {
           this.controllerId = msg.controller_id;
           if (this.clientId !== null) this.controller = msg.controller_id === this.clientId;
-          if (this.controller === false) this.releaseSticks();
+          if (this.controller === false) {
+            this.releaseSticks();
+            this.scanning.stop();
+          }
         }
+        if (TASK_STATES.has(msg.state)) this.scanning.stop(); // the scan found its button
         if (TASK_STATES.has(msg.state) && this.preview?.phase !== "asking") this.clearPreview();
         if (this.powerWanted !== null && msg.powered === this.powerWanted) {
           this.powerWanted = null;
@@ -138,6 +153,7 @@ class Gui {
         }
         break;
       case "target_started":
+        this.scanning.stop();
         this.clearPreview();
         break;
       case "error":
@@ -146,7 +162,10 @@ class Gui {
           break;
         }
         this.notify(msg.message || "The arm refused that command.");
-        if (msg.command === "target") this.clearPreview();
+        if (msg.command === "target") {
+          this.clearPreview();
+          this.scanning.resume(); // refused: offer the next one
+        }
         if (msg.command === "power") this.powerWanted = null;
         if (msg.command === "jog") this.releaseSticks(); // refused: stop streaming, say it once
         break;
@@ -166,6 +185,7 @@ class Gui {
     } else {
       // The server deadman stops a jog anyway; releasing shows the user it has stopped.
       this.releaseSticks();
+      this.scanning.stop();
       this.controller = null;
       this.view.setOffline(state === "connecting" ? "connecting…" : "not connected");
       if (this.preview) this.clearPreview();
@@ -242,10 +262,31 @@ class Gui {
     $("cancel").addEventListener("click", () => this.cancel());
     $("takeover").addEventListener("click", () => this.conn.send({ type: "takeover" }));
     $("zoom").addEventListener("click", () => this.stepZoom());
+    $("scan").addEventListener("click", () => this.toggleScan());
+    const dwell = $("scan-dwell");
+    for (const seconds of DWELL_CHOICES_S) {
+      const option = new Option(String(seconds), String(seconds));
+      option.selected = seconds === this.scanning.dwellS;
+      dwell.add(option);
+    }
+    dwell.addEventListener("change", () => this.scanning.setDwell(Number(dwell.value)));
+    // Capture, before any control sees the key: while scanning, the switch is the user's voice.
+    document.addEventListener("keydown", (e) => this.scanKey(e), true);
+    document.addEventListener(
+      "keyup",
+      (e) => {
+        if (e.key === " " && this.swallowSpaceUp) {
+          this.swallowSpaceUp = false;
+          e.preventDefault();
+        }
+      },
+      true,
+    );
   }
 
   stop() {
     this.releaseSticks();
+    this.scanning.stop();
     this.clearPreview();
     this.question.close();
     this.conn.send({ type: "stop" });
@@ -288,6 +329,7 @@ class Gui {
   cancel() {
     if (this.preview && !TASK_STATES.has(this.status?.state)) {
       this.clearPreview();
+      this.scanning.resume(); // not that one: offer the next
       return;
     }
     this.command({ type: "cancel" }, "/api/cancel", {});
@@ -341,6 +383,62 @@ class Gui {
     );
   }
 
+  // scanning ----------------------------------------------------------------------------
+
+  toggleScan() {
+    if (this.scanning.active) this.scanning.stop();
+    else if (this.mayChoose()) this.scanning.start();
+  }
+
+  /** Space or Enter with the focus on Scan (or nowhere, or on the picture) is the switch. */
+  scanKey(e) {
+    if (!this.scanning.active || (e.key !== " " && e.key !== "Enter")) return;
+    const at = document.activeElement;
+    if (!(at === document.body || at === $("scan") || at === $("video"))) return;
+    e.preventDefault();
+    e.stopPropagation();
+    if (e.key === " ") this.swallowSpaceUp = true;
+    if (!e.repeat) this.scanSwitch();
+  }
+
+  /** The switch: take the button on offer; with a choice shown, press it. */
+  scanSwitch() {
+    const p = this.preview;
+    if (p?.phase === "shown") {
+      this.confirm();
+      return;
+    }
+    const button = this.scanning.current;
+    if (p || !button || !this.mayChoose()) return; // an answer is on its way, or nothing to take
+    this.scanning.pause();
+    this.choose(button.x, button.y, this.scanning.source);
+  }
+
+  /** The buttons the vision finds in the picture on screen, and a copy of that picture. */
+  async listButtons() {
+    const seq = this.view.seq;
+    const frame = this.view.snapshot();
+    try {
+      const query = seq === null ? "" : `?frame_seq=${seq}`;
+      const r = await fetch(`/api/buttons${query}`, { headers: this.authHeaders(), cache: "no-store" });
+      const body = await r.json().catch(() => ({}));
+      if (!r.ok) {
+        this.notify(body.error || `The arm could not look for buttons (${r.status}).`);
+        return null;
+      }
+      return { ...body, frame };
+    } catch {
+      this.notify("Not connected to the arm.");
+      return null;
+    }
+  }
+
+  /** Ring the button on offer, and keep it in sight when the picture is enlarged. */
+  offer(button) {
+    this.view.setHighlight(button ? { x: button.x, y: button.y, r: button.radius_px } : null);
+    if (button && this.view.zoom > 1) this.view.setZoom(this.view.zoom, button);
+  }
+
   /** Whether a button may be chosen now; says why not. */
   mayChoose() {
     if (!this.conn.open) return this.refuse("Not connected to the arm.");
@@ -357,13 +455,13 @@ class Gui {
    * Ask the arm about frame pixel (x, y) of the picture on screen. A tap comes here; so can
    * other ways of pointing at a button (a scanning mode, buttons listed by the server).
    */
-  choose(px, py) {
+  choose(px, py, source = { seq: this.view.seq, frame: this.view.snapshot() }) {
     // A new choice: how the last press ended, and any notice about it, are old news now.
     this.outcomeSetAside = outcomeKey(this.status);
     this.notice.clear();
     const x = Math.round(px * 10) / 10;
     const y = Math.round(py * 10) / 10;
-    const seq = this.view.seq;
+    const seq = source.seq;
     const reachPx = Math.round(this.view.imagePxPerCssPx() * REACH_CSS_PX * 10) / 10;
     this.preview = {
       phase: "asking",
@@ -374,7 +472,7 @@ class Gui {
       reachPx,
       snapped: false,
       answered: false,
-      frame: this.view.snapshot(), // the picture the user chose in, for the close-up
+      frame: source.frame, // the picture the user chose in, for the close-up
     };
     this.view.setMarker({ x, y, kind: "pending" });
     this.conn.send({ type: "target", x, y, frame_seq: seq, confirm: false, snap_radius_px: reachPx });
@@ -573,6 +671,7 @@ class Gui {
         ? "The ring shows the button you chose."
         : "The ring shows the point you tapped.";
     }
+    if (this.scanning.active) return "Scanning: the white ring goes from button to button.";
     if (this.outcomeSetAside !== null && this.outcomeSetAside === outcomeKey(s)) return READY_WORDS;
     return headline(s);
   }
@@ -615,7 +714,10 @@ class Gui {
     const p = this.preview;
     const viewOnly = this.conn.open && this.controller === false;
     $("task").hidden = viewOnly || !(running || p);
-    $("jog").hidden = viewOnly || running || Boolean(p);
+    const scanning = this.scanning.active;
+    $("jog").hidden = viewOnly || running || Boolean(p) || scanning;
+    $("scan-card").hidden = viewOnly || running || Boolean(p) || !scanning;
+    $("scan").setAttribute("aria-pressed", String(scanning));
     const confirm = $("confirm");
     confirm.hidden = running;
     confirm.disabled = !(p && p.phase === "shown");

@@ -106,6 +106,7 @@ class ProtocolDouble:
             [
                 web.get("/", self._index),
                 web.get("/api/status", self._status_route),
+                web.get("/api/buttons", self._buttons_route),
                 web.post("/api/{command}", self._post_route),
                 web.get("/ws", self._ws),
             ]
@@ -196,6 +197,14 @@ class ProtocolDouble:
 
     async def _status_route(self, request: web.Request) -> web.Response:
         return web.json_response(self._status())
+
+    async def _buttons_route(self, request: web.Request) -> web.Response:
+        s = self.s
+        s.http.append(("buttons", dict(request.query)))
+        ordered = sorted(s.buttons_px, key=lambda b: (b[1], b[0]))  # rows apart: reading order
+        buttons = [{"x": x, "y": y, "radius_px": float(BUTTON_RADIUS_PX)} for x, y in ordered]
+        body = {"frame_seq": s.seq, "width": s.width, "height": s.height, "buttons": buttons}
+        return web.json_response(body)
 
     async def _post_route(self, request: web.Request) -> web.Response:
         body = await request.json()

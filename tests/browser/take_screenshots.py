@@ -6,7 +6,9 @@ Each shot is a fresh phone: paired, live picture, round-trip time shown. ``confi
 button nearest the image centre and waits for the server's snapped answer; ``task`` confirms it
 too and waits until the arm approaches the button, so the stream shows the vision's overlays and
 the planned finger path; ``power-off`` taps the Arm button, which asks before switching off;
-``keyboard`` tabs to the left stick, to show the focus ring a keyboard user sees. The ``task``
+``keyboard`` tabs to the left stick, to show the focus ring a keyboard user sees;
+``zoom-confirm`` zooms in 2× and then taps, to show the close-up of the chosen button;
+``scanning`` turns the scan on and shows the first button on offer. The ``task``
 shot runs on simulated lockstep time, which waits for the vision: on a busy machine the
 real-time simulator may not map the panel before the task's timeout.
 """
@@ -31,6 +33,8 @@ REALTIME_SHOTS = [
     ("gui-portrait-confirm", PORTRAIT, "confirm"),
     ("gui-portrait-power-off", PORTRAIT, "power-off"),
     ("gui-landscape-keyboard", LANDSCAPE, "keyboard"),
+    ("gui-portrait-zoom-confirm", PORTRAIT, "zoom-confirm"),
+    ("gui-portrait-scanning", PORTRAIT, "scanning"),
     ("gui-tablet", TABLET, ""),
 ]
 LOCKSTEP_SHOTS = [("gui-portrait-task", PORTRAIT, "task")]
@@ -55,14 +59,22 @@ def shoot(browser: Any, app: AppServer, name: str, viewport: dict[str, int], act
     phone.page.goto(f"{app.url}/?token={TOKEN}")
     phone.wait_frames(5)
     phone.page.wait_for_function("/\\d+ ms/.test(document.getElementById('conn-text').textContent)")
-    if action in ("confirm", "task"):
+    if action == "zoom-confirm":
+        phone.page.click("[data-testid=zoom]")
+        phone.page.wait_for_function("document.querySelector('[data-testid=video]').dataset.zoom")
+    if action in ("confirm", "task", "zoom-confirm"):
         tap_central_button(phone, app)
+    if action == "scanning":
+        phone.page.click("[data-testid=scan]")
+        phone.page.wait_for_function(
+            "document.querySelector('[data-testid=video]').dataset.highlight"
+        )
     if action == "power-off":
         phone.page.click("[data-testid=power]")
         phone.page.wait_for_selector("[data-testid=power-off]", state="visible")
     if action == "keyboard":
-        phone.page.keyboard.press("Tab")
-        phone.page.keyboard.press("Tab")
+        for _ in range(4):  # power, zoom, scan, the left stick
+            phone.page.keyboard.press("Tab")
         assert phone.page.evaluate("document.activeElement.id") == "joystick-translate"
     if action == "task":
         phone.page.click("[data-testid=confirm]")

@@ -55,6 +55,14 @@ def zoomed_confirming(phone: Phone, double: ProtocolDouble) -> None:
     phone.page.wait_for_selector("[data-testid=confirm-crop]", state="visible")
 
 
+def scanning(phone: Phone, double: ProtocolDouble) -> None:
+    """Scanning: a button on offer, the scan card with its words and its dwell in place of the
+    sticks."""
+    phone.page.click("[data-testid=scan]")
+    phone.page.wait_for_function("document.querySelector('[data-testid=video]').dataset.highlight")
+    phone.page.wait_for_selector("[data-testid=scan-dwell]", state="visible")
+
+
 def pressing(phone: Phone, double: ProtocolDouble) -> None:
     double.s.state, double.s.camera_m = "pressing", [0.0, 0.01, 0.09]
     phone.page.wait_for_selector("#task-steps li.current")
@@ -97,6 +105,7 @@ STATES: dict[str, Callable[[Phone, ProtocolDouble], None]] = {
     "ready": ready,
     "confirming": confirming,
     "zoomed, confirming with a close-up": zoomed_confirming,
+    "scanning": scanning,
     "pressing": pressing,
     "failed": failed,
     "arm off": arm_off,

@@ -65,7 +65,8 @@ def wait_commands(double: ProtocolDouble, kind: str, phone: Phone, count: int = 
 def test_tab_reaches_every_control_once_each_with_a_clear_focus_ring(phone: Phone) -> None:
     stops = tab_to(phone, "stop")
     # The speed radio group is one stop, at the speed chosen (Med).
-    assert stops == ["power", "zoom", "joystick-translate", "Med", "joystick-rotate", "stop"], stops
+    expected = ["power", "zoom", "scan", "joystick-translate", "Med", "joystick-rotate", "stop"]
+    assert stops == expected, stops
     for _ in stops:
         phone.page.keyboard.press("Shift+Tab")
     for stop in stops:

@@ -1,0 +1,68 @@
+"""Issue 18: with Tab and Space alone, a switch user scans to a button of the real app on the
+simulator, chooses it, confirms it, and the simulated panel registers that button's press."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+from app_server import AppServer, running_app
+from gui_helpers import Phone
+
+pytestmark = pytest.mark.browser
+
+TOKEN = "scanning-app-token"
+PRESS_WAIT_MS = 180000  # a lockstep press takes 20–40 s of wall time on a busy 2-core machine
+
+
+@pytest.fixture(scope="module")
+def app() -> Iterator[AppServer]:
+    # Lockstep: the press waits for the vision however busy the machine is. Half the camera's
+    # frames (as on a loaded Pi) and a third of the stream's halve the press's wall time.
+    overrides = ("sim.clock=lockstep", "sim.camera_fps=15", "web.stream_fps=5")
+    yield from running_app(TOKEN, overrides)
+
+
+def nearest_button(truth: dict[str, Any], pixel: tuple[float, float]) -> dict[str, Any]:
+    seen = [b for b in truth["buttons"] if b["pixel"] is not None]
+    return min(
+        seen, key=lambda b: float(np.hypot(b["pixel"][0] - pixel[0], b["pixel"][1] - pixel[1]))
+    )
+
+
+def test_tab_and_space_alone_scan_choose_and_press_a_button(
+    new_phone: Callable[..., Phone], app: AppServer
+) -> None:
+    if not app.status()["powered"]:
+        app.post("/api/power", {"on": True})
+    phone = new_phone("phone_tall")
+    phone.page.goto(f"{app.url}/#token={TOKEN}")
+    phone.wait_frames(3)
+    phone.page.wait_for_function("document.body.dataset.controller === 'true'")
+    phone.wait_attr("power", "data-powered", "true")
+    keys = phone.page.keyboard
+    for _ in range(3):  # Arm power, Zoom, Scan
+        keys.press("Tab")
+    assert phone.page.evaluate("document.activeElement.dataset.testid") == "scan"
+    keys.press("Space")
+    phone.page.wait_for_function("document.querySelector('[data-testid=video]').dataset.highlight")
+    keys.press("Space")  # take the button on offer, whichever it is now
+    phone.page.wait_for_selector("[data-testid=confirm]:not([disabled])")
+    asked = phone.sent_of("target")[-1]
+    preview = phone.received_of("target_preview")[-1]
+    chosen = (preview["x"], preview["y"])
+    truth = app.truth()
+    button = nearest_button(truth, chosen)
+    assert float(np.hypot(button["pixel"][0] - chosen[0], button["pixel"][1] - chosen[1])) < 3.0
+    assert asked["confirm"] is False and "snap_radius_px" in asked
+    assert phone.page.is_visible("[data-testid=confirm-crop]")
+
+    keys.press("Space")  # and press it
+    phone.wait_attr("status", "data-state", "done", PRESS_WAIT_MS)
+    truth = app.truth()
+    hits = [p for p in truth["presses"] if p["registered"]]
+    assert [p["button"] for p in hits] == [button["id"]], truth["presses"]
+    assert not truth["collisions"], truth["collisions"]
+    assert phone.js_errors == []
