@@ -3,6 +3,7 @@ simulator, chooses it, confirms it, and the simulated panel registers that butto
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -14,7 +15,7 @@ from gui_helpers import Phone
 pytestmark = pytest.mark.browser
 
 TOKEN = "scanning-app-token"
-PRESS_WAIT_MS = 180000  # a lockstep press takes 20–40 s of wall time on a busy 2-core machine
+PRESS_WAIT_S = 180.0  # a lockstep press takes 20–40 s of wall time on a busy 2-core machine
 
 
 @pytest.fixture(scope="module")
@@ -30,6 +31,17 @@ def nearest_button(truth: dict[str, Any], pixel: tuple[float, float]) -> dict[st
     return min(
         seen, key=lambda b: float(np.hypot(b["pixel"][0] - pixel[0], b["pixel"][1] - pixel[1]))
     )
+
+
+def wait_for_press(app: AppServer) -> dict[str, Any]:
+    """The simulator's truth once it registers a press (polled gently: the app needs the CPU)."""
+    deadline = time.monotonic() + PRESS_WAIT_S
+    while True:
+        truth = app.truth()
+        if any(p["registered"] for p in truth["presses"]):
+            return truth
+        assert time.monotonic() < deadline, f"no press registered: {app.status()['last_task']}"
+        time.sleep(0.5)
 
 
 def test_tab_and_space_alone_scan_choose_and_press_a_button(
@@ -60,9 +72,9 @@ def test_tab_and_space_alone_scan_choose_and_press_a_button(
     assert phone.page.is_visible("[data-testid=confirm-crop]")
 
     keys.press("Space")  # and press it
-    phone.wait_attr("status", "data-state", "done", PRESS_WAIT_MS)
-    truth = app.truth()
+    truth = wait_for_press(app)
     hits = [p for p in truth["presses"] if p["registered"]]
     assert [p["button"] for p in hits] == [button["id"]], truth["presses"]
     assert not truth["collisions"], truth["collisions"]
     assert phone.js_errors == []
+    app.post("/api/stop")  # the press is in: the way back proves nothing more here
