@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from wheelarm.bench.cpu_budget import CpuBudget, CpuBudgetError
+from wheelarm.bench.jog import run_jog_bench
 from wheelarm.bench.realtime import APP_CORE, app_cpu, run_realtime_bench
 from wheelarm.cli import main
 from wheelarm.config import load_config
@@ -75,3 +76,15 @@ def test_bench_refuses_a_budget_it_cannot_hold(
 def test_a_cpu_budget_is_a_fraction_of_one_core() -> None:
     with pytest.raises(ValueError, match="fraction of one core"):
         CpuBudget.create(0.0, APP_CORE, "wheelarm-test-zero")
+
+
+def test_the_jog_bench_times_the_first_true_motion_of_a_jog() -> None:
+    config = load_config(CONFIG)
+    result = run_jog_bench(config, str(CONFIG), [], trials=2, cpu_budget=None)
+    json.dumps(result, allow_nan=False)
+    # Each jog moved the simulated finger (its truth, not what the app believes), some time
+    # after the message went out: at least one writer period on the servos.
+    assert result["moved"] == 2
+    assert all(ms > 0 for ms in result["per_trial_ms"])
+    assert result["first_motion_ms"]["max"] == max(result["per_trial_ms"])
+    assert result["within_goal"] == sum(ms <= result["goal_ms"] for ms in result["per_trial_ms"])

@@ -75,13 +75,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("drivers", parents=[common], help="list installed drivers and whether they load")
 
     bench = sub.add_parser("bench", parents=[common], help="benchmarks (simulator, lockstep)")
-    bench.add_argument("which", choices=["accuracy", "pipeline", "task", "control", "soak"])
+    bench.add_argument("which", choices=["accuracy", "pipeline", "task", "control", "soak", "jog"])
     bench.add_argument("--json", action="store_true", help="last line of output is one JSON object")
     bench.add_argument(
         "--trials",
         type=_positive_int,
         default=None,
-        help="trials / samples (task, accuracy); timing rounds (pipeline, default 3)",
+        help="trials / samples (task, accuracy, jog); timing rounds (pipeline, default 3)",
     )
     bench.add_argument("--plot", default=None, metavar="PATH", help="accuracy: write a PNG")
     bench.add_argument(
@@ -106,7 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=_fraction,
         default=None,
         metavar="F",
-        help="task --realtime: hold the app to this fraction of one core (Linux cgroups, root)",
+        help="task --realtime, jog: hold the app to this fraction of one core (Linux cgroups, "
+        "root)",
     )
     bench.add_argument(
         "--watch",
@@ -341,11 +342,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     config = _load(args)
     if args.realtime and args.which not in ("task", "soak"):
         raise SystemExit("wheelarm bench: --realtime belongs to `bench task` and `bench soak`")
-    if args.cpu_budget is not None and args.which != "task":
-        raise SystemExit("wheelarm bench: --cpu-budget belongs to `bench task --realtime`")
+    if args.cpu_budget is not None and args.which not in ("task", "jog"):
+        raise SystemExit(
+            "wheelarm bench: --cpu-budget belongs to `bench task --realtime` and `bench jog`"
+        )
     if args.presses is not None and args.which != "soak":
         raise SystemExit("wheelarm bench: --presses belongs to `bench soak`")
-    if args.cpu_budget is not None and not args.realtime:
+    if args.cpu_budget is not None and args.which == "task" and not args.realtime:
         raise SystemExit("wheelarm bench: --cpu-budget needs --realtime (lockstep time waits)")
     if args.watch and not (args.realtime and args.which == "task"):
         raise SystemExit("wheelarm bench: --watch belongs to `bench task --realtime`")
@@ -367,6 +370,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         result = run_pipeline_bench(config, rounds=args.trials or 3)
         # The stages alone say little about a given Pi: the whole app's CPU on the wall clock.
         result["app"] = app_cpu(config, args.config, args.overrides)
+    elif args.which == "jog":
+        from wheelarm.bench.jog import run_jog_bench
+
+        result = run_jog_bench(
+            config, args.config, args.overrides, args.trials or 20, args.cpu_budget
+        )
     elif args.which == "soak":
         from wheelarm.bench.soak import run_soak_bench
 

@@ -431,6 +431,9 @@ def test_a_held_stick_streams_at_least_10_hz_of_page_time(
     assert all(j["msg"]["linear"][0] > 0 for j in held), [(j["t"], j["msg"]) for j in held]
     assert len(held) >= 10, f"{len(held)} jog commands in 1 s of holding the stick"
     times = [j["t"] for j in held]
+    # The first jog goes out in the touch's own event, before any page time passes: the GUI
+    # adds nothing to the joystick's response (`wheelarm bench jog` times the rest).
+    assert times[0] == held_from
     gaps = [b - a for a, b in itertools.pairwise(times)]
     assert max(gaps) <= 100, f"a {max(gaps):.0f} ms gap between jog commands"
     assert times[-1] >= held_from + 900  # still streaming at the end of the second

@@ -156,9 +156,10 @@ def served_app(
     seed: int,
     prepared: PreparedTrial,
     budget: CpuBudget | None,
-) -> Iterator[tuple[ApiClient, ChildProcess]]:
+) -> Iterator[tuple[ApiClient, ChildProcess, str]]:
     """The world in a process of its own, the arm at the prepared start, and ``wheelarm run``
-    (held to ``budget``) on it; both stopped on the way out."""
+    (held to ``budget``) on it; both stopped on the way out. Also yields the world's address,
+    for a benchmark that reads the truth faster than the web API serves it."""
     with tempfile.TemporaryDirectory(prefix="wheelarm-world-") as tmp:
         address = str(Path(tmp) / "world.sock")
         common = [*overrides, f"sim.seed={seed}", "sim.clock=realtime"]
@@ -196,7 +197,7 @@ def served_app(
                 preexec=budget.enter if budget else None,
             )
             port = int(app.wait_for(SERVING, START_LIMIT_S, "wheelarm run").group(1))
-            yield ApiClient(port), app
+            yield ApiClient(port), app, address
         finally:
             if app is not None:
                 app.stop()
@@ -225,7 +226,7 @@ def realtime_trial(
     if cpu_budget is not None:
         budget = CpuBudget.create(cpu_budget, APP_CORE, f"wheelarm-bench-{os.getpid()}")
     try:
-        with served_app(config_path, overrides, seed, prepared, budget) as (api, app):
+        with served_app(config_path, overrides, seed, prepared, budget) as (api, app, _):
             watcher = StreamClient(api.base, TOKEN) if watch else None
             try:
                 record = _drive(api, app, budget, config, seed, prepared, idle_s)

@@ -159,7 +159,7 @@ def _realtime_soak(
 
     prepared = prepare_trial(config, seed)
     records = []
-    with served_app(config_path, overrides, seed, prepared, None) as (api, app):
+    with served_app(config_path, overrides, seed, prepared, None) as (api, app, _):
         watcher = StreamClient(api.base, TOKEN)
         try:
             for index in range(presses):
