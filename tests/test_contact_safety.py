@@ -8,7 +8,7 @@ import pytest
 from tests.task_harness import Sim, start_sim
 from wheelarm.reach import solve_press_pose
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.lockstep_pool]
 
 
 def place_at_standoff(sim: Sim, standoff_m: float = 0.05) -> dict[str, object]:

@@ -15,7 +15,7 @@ from wheelarm_sim.faults import FAULT_KINDS
 from tests.task_harness import Sim, start_sim
 from wheelarm.errors import TargetRejectedError
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.lockstep_pool]
 
 PHASES = ("selecting", "mapping", "approaching", "pressing", "retracting")
 TASK_LIMIT_S = 90.0  # simulated time from a touch to the end of its task (task.MAPPING_MAX_S)

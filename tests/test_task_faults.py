@@ -13,7 +13,7 @@ from wheelarm.errors import TargetRejectedError
 from wheelarm.task import STROKE_SONAR_SEARCH_M
 from wheelarm.vision.target import TargetEstimate
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.lockstep_pool]
 
 FAR_BIAS_M = 0.004  # a vision that puts the button this much too far (m)
 SERVO_OVERSHOOT_M = 0.001  # how far the finger runs on after a halt at the push speed (m)

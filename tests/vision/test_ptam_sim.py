@@ -19,6 +19,9 @@ from wheelarm.kinematics import ArmModel
 from wheelarm.vision.ptam import Ptam, Quality, TrackResult
 from wheelarm.vision.ptam.lie import camera_centre, rotation_angle
 
+# Lockstep simulations with the mapping inline: each is a function of its seed alone.
+pytestmark = pytest.mark.lockstep_pool
+
 FPS = 30.0
 
 
