@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from wheelarm.bench import realtime
 from wheelarm.bench.cpu_budget import CpuBudget, CpuBudgetError
 from wheelarm.bench.jog import run_jog_bench
 from wheelarm.bench.realtime import APP_CORE, app_cpu, run_realtime_bench
@@ -46,8 +47,11 @@ def test_a_trial_on_the_wall_clock_presses_within_its_cpu_budget() -> None:
     assert set(result["stalls"]) == {"watchdog_trips", "overruns", "throttled_periods"}
 
 
-def test_the_whole_app_cpu_is_measured_idle_and_tracking() -> None:
+def test_the_whole_app_cpu_is_measured_idle_and_tracking(monkeypatch: pytest.MonkeyPatch) -> None:
     # No budget (no root needed): what `bench pipeline` adds as its "app" block.
+    # Idle, the app uses about a seventh of what it does tracking: 5 s of it tell the two apart
+    # as well as the bench's 20 s, which are for a steady figure (/proc counts in 10 ms ticks).
+    monkeypatch.setattr(realtime, "IDLE_S", 5.0)
     config = load_config(CONFIG)
     result = app_cpu(config, str(CONFIG), [])
     assert result["trial"]["outcome"] == "done", result
