@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 from a11y import axe_problems, clipped_problems, size_problems
 from app_server import AppServer, button_radius_px, camera_pose, running_app
-from gui_helpers import Phone
+from gui_helpers import VIEWPORTS, Phone
 
 pytestmark = pytest.mark.browser
 
 TOKEN = "gui-app-test-token"
 TASK_STATES = {"selecting", "mapping", "approaching", "pressing", "retracting"}
 FOCAL_PX = 500.0  # config.yaml camera_model.fx (nominal; the sim's true focal differs by ~1 %)
+A11Y_VIEWPORTS = ("phone_tall", "phone_landscape", "tablet_tall")
 
 
 @pytest.fixture(scope="module")
@@ -370,14 +371,26 @@ def test_power_button_follows_the_arm(new_phone: Callable[..., Phone], ready: Ap
     assert ready.status()["powered"] is True
 
 
-@pytest.mark.parametrize("viewport", ["phone_tall", "phone_landscape", "tablet_tall"])
 def test_the_real_status_has_no_accessibility_problem(
-    new_phone: Callable[..., Phone], ready: AppServer, viewport: str
+    new_phone: Callable[..., Phone], ready: AppServer
 ) -> None:
-    """The simulator's status carries more facts (health, warnings) than the protocol double's."""
-    phone = open_phone(new_phone, ready, viewport)
+    """The simulator's status carries more facts (health, warnings) than the protocol double's.
+
+    One page at each size in turn (the phone turned, a tablet): the same browser context
+    resized, so the page is loaded once, not once per size."""
+    phone = open_phone(new_phone, ready, A11Y_VIEWPORTS[0])
     phone.page.wait_for_function("document.getElementById('status-details').children.length > 0")
-    problems = axe_problems(phone.page) + size_problems(phone.page) + clipped_problems(phone.page)
+    problems = []
+    for viewport in A11Y_VIEWPORTS:
+        phone.page.set_viewport_size(VIEWPORTS[viewport])
+        # Two animation frames: the layout of the new size has been computed and painted.
+        phone.page.evaluate(
+            "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))"
+        )
+        width = phone.page.evaluate("() => window.innerWidth")
+        assert width == VIEWPORTS[viewport]["width"], f"{viewport}: the page is {width} px wide"
+        found = axe_problems(phone.page) + size_problems(phone.page) + clipped_problems(phone.page)
+        problems += [f"{viewport}: {problem}" for problem in found]
     assert problems == [], "\n".join(problems)
 
 

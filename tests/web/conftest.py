@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,7 +13,7 @@ from aiohttp.test_utils import TestClient
 
 from wheelarm.app import App
 from wheelarm.clock import LockstepClock
-from wheelarm.config import load_config
+from wheelarm.config import Config, load_config
 from wheelarm.web.server import create_web_app
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -40,11 +41,17 @@ class Harness:
         return await self.client.post(path, json={} if body is None else body, headers=self.auth)
 
 
+@functools.cache
+def _config() -> Config:
+    return load_config(ROOT / "config.yaml", ["sim.clock=lockstep", "sim.seed=3"])
+
+
 @pytest.fixture
 async def harness(
     aiohttp_client: Callable[..., Awaitable[TestClient]],
 ) -> AsyncIterator[Harness]:
-    config = load_config(ROOT / "config.yaml", ["sim.clock=lockstep", "sim.seed=3"])
+    # Parsed and validated once (a tenth of a second a test); each app gets a copy of its own.
+    config = _config().model_copy(deep=True)
     clock = LockstepClock()
     app = App(config, clock=clock, token=TOKEN)
     client = await aiohttp_client(create_web_app(app))
