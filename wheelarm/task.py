@@ -416,7 +416,12 @@ class PressTask:
             if status is None or status.mode != "guarded":
                 continue
             if status.touched_at_m is None and status.travelled_m is not None:
-                sonar.note_travel(status.stamp_s, status.travelled_m)
+                # The travel as of the joints' read, not the status's later publication: the
+                # sonar's readings are placed on the stroke by their own time.
+                moved_s = status.joints_stamp_s
+                sonar.note_travel(
+                    status.stamp_s if moved_s is None else moved_s, status.travelled_m
+                )
                 sonar_seen_s = self._place_sonar(sonar, sonar_seen_s)
                 self._check_past_sonar_surface(sonar, status.travelled_m)
             if status.touched_at_m is not None and self._surface_error_m is None:

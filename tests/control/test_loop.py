@@ -17,7 +17,7 @@ from wheelarm.config import Config
 from wheelarm.control.jog import JogCommandError
 from wheelarm.control.loop import ControlLoop, ControlStatus, MotionRefusedError
 from wheelarm.control.pbvs import TargetCam
-from wheelarm.drivers import Frame, JointState
+from wheelarm.drivers import ContactReading, Frame, JointState
 from wheelarm.errors import HardwareFaultError
 from wheelarm.geometry import invert
 from wheelarm.give_way import DECAY, GiveWay
@@ -444,6 +444,36 @@ async def test_late_writer_periods_make_the_vision_give_way(
         await rig.clock.advance(0.1)
         give_way.admits(4, rig.clock.now())
         assert give_way.interval_s == pytest.approx(widest_s * DECAY)  # on time: closing
+
+
+class SlowSensor:
+    """A finger sensor that takes 8 ms to read: the control stage acts after the joints' read."""
+
+    def __init__(self, clock: LockstepClock) -> None:
+        self.clock = clock
+
+    async def read(self) -> ContactReading:
+        await self.clock.sleep(0.008)
+        return ContactReading(0.0, 0.0, False, self.clock.now())
+
+
+async def test_the_status_says_when_the_joints_it_acted_on_were_read(
+    config: Config, model: ArmModel
+) -> None:
+    clock = LockstepClock()
+    arm = IdealArm(clock, config, HOME)
+    loop = ControlLoop(arm, clock, config, model=model, contact=SlowSensor(clock))  # type: ignore[arg-type]
+    task = asyncio.create_task(loop.run())
+    try:
+        await clock.advance(0.2)
+        status = loop.status.latest()
+        assert status is not None and status.joints_stamp_s is not None
+        # The travel of a guarded move is the travel at the read, 8 ms before the status.
+        assert status.stamp_s - status.joints_stamp_s == pytest.approx(0.008)
+        assert loop.joints.latest().stamp_s == status.joints_stamp_s  # type: ignore[union-attr]
+    finally:
+        task.cancel()
+        await asyncio.gather(task, return_exceptions=True)
 
 
 async def test_hardware_error_halts_and_faults_until_resumed(

@@ -114,6 +114,9 @@ class ControlStatus:
     guard_triggered: bool = False
     touched_at_m: float | None = None  # guarded move: travel at the first touch
     fault: str | None = None
+    # When the joints this cycle acted on were read: ``travelled_m`` is the travel then, which
+    # on a busy computer can be tens of milliseconds before ``stamp_s``.
+    joints_stamp_s: float | None = None
 
     def as_dict(self) -> dict[str, object]:
         """JSON-ready form (infinite condition numbers become null)."""
@@ -479,7 +482,7 @@ class ControlLoop:
             self._gated = gated
             self._commands.publish(_Command(result.qdot_rps, self.clock.now()))
             compute_s = time.perf_counter() - started
-            self.status.publish(self._make_status(result, report, compute_s))
+            self.status.publish(self._make_status(result, report, compute_s, state.stamp_s))
 
     # one cycle -----------------------------------------------------------------------------
 
@@ -774,7 +777,11 @@ class ControlLoop:
     # helpers -------------------------------------------------------------------------------
 
     def _make_status(
-        self, result: ServoResult, report: _SourceReport, compute_s: float
+        self,
+        result: ServoResult,
+        report: _SourceReport,
+        compute_s: float,
+        joints_stamp_s: float,
     ) -> ControlStatus:
         rate, jitter = self._timing()
         return ControlStatus(
@@ -798,6 +805,7 @@ class ControlLoop:
             distance_m=report.distance_m,
             axis_error_rad=report.axis_error_rad,
             travelled_m=report.travelled_m,
+            joints_stamp_s=joints_stamp_s,
             move_done=report.move_done,
             guard_triggered=report.guard_triggered,
             touched_at_m=report.touched_at_m,
