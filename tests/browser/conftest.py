@@ -51,3 +51,14 @@ def double(request: pytest.FixtureRequest) -> Iterator[ProtocolDouble]:
     server = ProtocolDouble(request.module.TOKEN).start()
     yield server
     server.stop()
+
+
+@pytest.fixture
+def phone(new_phone: Callable[..., Phone], double: ProtocolDouble) -> Phone:
+    """A tall phone paired with the double, its picture live, holding control (a module may
+    define its own ``phone``)."""
+    p = new_phone("phone_tall")
+    p.page.goto(f"{double.url}/#token={double.token}")
+    p.wait_frames(2)
+    p.page.wait_for_function("document.body.dataset.controller === 'true'")
+    return p

@@ -3,11 +3,9 @@ the bare wall is refused with a hint, at any zoom; the zoom itself; the close-up
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import pytest
 from gui_helpers import Phone
-from protocol_double import NO_BUTTON, ProtocolDouble
+from protocol_double import NO_BUTTON
 
 pytestmark = pytest.mark.browser
 
@@ -28,15 +26,6 @@ GESTURE_JS = """
   }
 }
 """
-
-
-@pytest.fixture
-def phone(new_phone: Callable[..., Phone], double: ProtocolDouble) -> Phone:
-    p = new_phone("phone_tall")
-    p.page.goto(f"{double.url}/#token={TOKEN}")
-    p.wait_frames(2)
-    p.page.wait_for_function("document.body.dataset.controller === 'true'")
-    return p
 
 
 def tap_beside(phone: Phone, u: float, v: float, dx_css: float) -> None:

@@ -6,8 +6,6 @@ letting go (or the focus moving) stops it; Escape is STOP; switching off asks fi
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import pytest
 from a11y import focus_ring_problem
 from gui_helpers import Phone
@@ -17,15 +15,6 @@ pytestmark = pytest.mark.browser
 
 TOKEN = "keyboard-token"
 ACTIVE_STICKS = "document.querySelectorAll('.stick.active').length"
-
-
-@pytest.fixture
-def phone(new_phone: Callable[..., Phone], double: ProtocolDouble) -> Phone:
-    p = new_phone("phone_tall")
-    p.page.goto(f"{double.url}/#token={TOKEN}")
-    p.wait_frames(2)
-    p.page.wait_for_function("document.body.dataset.controller === 'true'")
-    return p
 
 
 def focused(phone: Phone) -> str:
