@@ -27,6 +27,15 @@ export class PictureGestures {
     canvas.addEventListener("pointerup", (e) => this.end(e, true));
     canvas.addEventListener("pointercancel", (e) => this.end(e, false));
     canvas.addEventListener("contextmenu", (e) => e.preventDefault());
+    // Two taps on the picture with a touch elsewhere between them (a control, the status) are
+    // two choices, however quick: only taps in a row make a double tap.
+    document.addEventListener(
+      "pointerdown",
+      (e) => {
+        if (e.target !== canvas) this.lastTap = null;
+      },
+      true,
+    );
   }
 
   start(e) {

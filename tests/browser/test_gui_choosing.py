@@ -13,13 +13,16 @@ TOKEN = "choosing-token"
 MISS_CSS_PX = 25.0  # how far a shaking finger lands from the button's centre
 BUTTON_PX = (320.0, 240.0)  # a button of the double, in sight at 1× and 2× around the centre
 WALL_PX = (400.0, 300.0)  # frame pixels ~100 px from every button of the double
+Step = tuple[str, int, float, float, str]  # a pointer event on the element of that test id
+
 # Pointer events at once, in one task of the page: a double tap or a pinch as the page sees it,
 # whatever the machine's speed (a double tap is two taps within 350 ms).
 GESTURE_JS = """
 ([steps]) => {
   const canvas = document.querySelector('[data-testid=video]');
-  for (const [type, id, x, y] of steps) {
-    canvas.dispatchEvent(new PointerEvent(type, {
+  for (const [type, id, x, y, testid] of steps) {
+    const target = testid ? document.querySelector(`[data-testid=${testid}]`) : canvas;
+    target.dispatchEvent(new PointerEvent(type, {
       pointerId: id, isPrimary: id === 1, clientX: x, clientY: y, bubbles: true,
       pointerType: 'touch',
     }));
@@ -51,7 +54,7 @@ def check_near_and_far(phone: Phone, button: tuple[float, float]) -> None:
     assert phone.page.is_visible("[data-testid=joystick-translate]")
 
 
-def gesture(phone: Phone, steps: list[tuple[str, int, float, float]]) -> None:
+def gesture(phone: Phone, steps: list[tuple[str, int, float, float]] | list[Step]) -> None:
     phone.page.evaluate(GESTURE_JS, [steps])
 
 
@@ -132,3 +135,15 @@ def center(phone: Phone, testid: str) -> tuple[float, float]:
     box = phone.page.locator(f"[data-testid={testid}]").bounding_box()
     assert box is not None
     return box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+
+
+def test_two_quick_taps_with_a_touch_elsewhere_between_are_two_choices(phone: Phone) -> None:
+    """A tap on the picture, one on the status (or any control), one on the picture again, all
+    within the double tap's 350 ms: the second is a choice, not the end of a double tap."""
+    x, y = phone.video_point(*BUTTON_PX, 640, 480)
+    tap = [("pointerdown", 1, x, y, ""), ("pointerup", 1, x, y, "")]
+    elsewhere = [("pointerdown", 1, 10.0, 10.0, "status"), ("pointerup", 1, 10.0, 10.0, "status")]
+    gesture(phone, tap + elsewhere + tap)
+    phone.page.wait_for_selector("[data-testid=confirm]:not([disabled])")
+    assert phone.zoom()[0] == 1.0, "no zoom"
+    assert len(phone.sent_of("target")) == 2
