@@ -13,7 +13,8 @@ import numpy as np
 from wheelarm.drivers import Frame
 from wheelarm.errors import HardwareFaultError
 from wheelarm_sim.frame_share import FrameReader
-from wheelarm_sim.world import ArmFeedback, FsrReading, sample_index_at, sample_time
+from wheelarm_sim.sample_poses import sample_index_at, sample_time
+from wheelarm_sim.world import ArmFeedback, FsrReading
 
 # What a client may call on the world process's SimWorld; nothing else is served.
 SERVED = frozenset(

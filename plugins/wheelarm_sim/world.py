@@ -20,6 +20,7 @@ from wheelarm_sim.contact import ContactModel, Touch
 from wheelarm_sim.faults import FaultBoard
 from wheelarm_sim.finger_view import finger_overlay
 from wheelarm_sim.render import Lens, Renderer, max_ray_r2, motion_blur, project
+from wheelarm_sim.sample_poses import SamplePoses, sample_index_at
 from wheelarm_sim.scene import Scene, build_scene, test_pattern_scene
 from wheelarm_sim.sim_config import sim_config
 from wheelarm_sim.sonar import measure, true_echo
@@ -39,7 +40,7 @@ _FRAME_NOISE, _FRAME_DROP, _SONAR, _FSR = range(10, 14)
 
 OUTLIER_FAULT_RATE = 0.3  # outlier fraction while the sonar_outliers fault is active
 DROP_FAULT_RATE = 0.5  # frame drop fraction while the camera_drop fault is active
-FRAME_POSE_HISTORY = 64  # frames whose camera pose is kept for late rendering
+POSE_HISTORY = 64  # frames and pings whose pose is kept for a late renderer or reader
 CONTACT_CHECK_MARGIN_M = 0.02  # contact is checked every step once anything is this close
 BODY_POINTS_CAMERA = np.array(  # camera housing corners (camera frame) checked for clearance
     [
@@ -59,16 +60,6 @@ class FsrReading:
     force: float
     force_n: float
     contact: bool
-
-
-def sample_index_at(t_s: float, t0_s: float, rate_hz: float) -> int:
-    """The newest sample (frame, ping) of a stream at ``rate_hz`` from ``t0_s`` by ``t_s``."""
-    return max(0, math.floor((t_s - t0_s) * rate_hz + 1e-9))
-
-
-def sample_time(k: int, t0_s: float, rate_hz: float) -> float:
-    """When sample ``k`` of a stream at ``rate_hz`` from ``t0_s`` is taken."""
-    return t0_s + k / rate_hz
 
 
 class SimWorld:
@@ -122,11 +113,10 @@ class SimWorld:
         )
         self._max_tool_speed_mps = float(np.sum(self.true_model.max_speed)) * reach
         self._next_contact_n = 0
-        self._next_frame_n = 0
         self.faults = FaultBoard()
         self._n = 0
-        self._next_frame_k = 0
-        self._frame_poses: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._frame_poses = SamplePoses(self.t0_s, sim.camera_fps, self._grid, POSE_HISTORY)
+        self._ping_poses = SamplePoses(self.t0_s, sim.sonar_hz, self._grid, POSE_HISTORY)
         self._frames: OrderedDict[int, Frame] = OrderedDict()
         self._last_frame: tuple[int, np.ndarray] | None = None
         self._stuck: FsrReading | None = None
@@ -136,7 +126,7 @@ class SimWorld:
         self._cpu_s = 0.0
         self._contact_flag = False
         self._touch: Touch = self.contact.touch(self._finger_position())
-        self._record_frames()
+        self._record_samples()
 
     # -- construction ---------------------------------------------------------------------
 
@@ -194,9 +184,9 @@ class SimWorld:
         target = self._grid(self.now())
         while self._n < target:
             if self.servo.at_rest:
-                # Nothing moves: jump, only the frames in between need their (same) pose.
+                # Nothing moves: jump, only the samples in between need their (same) pose.
                 self._n = target
-                self._record_frames()
+                self._record_samples()
                 break
             self.servo.step(self.dt_s)
             self._n += 1
@@ -204,26 +194,24 @@ class SimWorld:
             if self._n >= self._next_contact_n:
                 flange = self.true_model.link_frames(self.servo.link)[-1]
                 self._contact_step(flange)
-            if self._n >= self._next_frame_n:
-                if flange is None:
-                    flange = self.true_model.link_frames(self.servo.link)[-1]
-                self._record_frames(flange @ self.true_model.mounts["camera"])
+            self._record_samples(flange)
 
     def _t(self, n: int) -> float:
         return self.t0_s + n * self.dt_s
 
     def _frame_time(self, k: int) -> float:
-        return self.t0_s + k / self.sim.camera_fps
+        return self._frame_poses.time(k)
 
-    def _record_frames(self, camera_pose: np.ndarray | None = None) -> None:
-        while self._grid(self._frame_time(self._next_frame_k)) <= self._n:
-            if camera_pose is None:
-                camera_pose = self.true_camera_pose()
-            self._frame_poses[self._next_frame_k] = camera_pose
-            self._next_frame_k += 1
-            while len(self._frame_poses) > FRAME_POSE_HISTORY:
-                self._frame_poses.popitem(last=False)
-        self._next_frame_n = self._grid(self._frame_time(self._next_frame_k))
+    def _record_samples(self, flange: np.ndarray | None = None) -> None:
+        """The camera's and the sonar's poses for their samples due by now (``flange``: the
+        flange's pose now, if known)."""
+        if self._n < min(self._frame_poses.next_n, self._ping_poses.next_n):
+            return
+        if flange is None:
+            flange = self.true_model.link_frames(self.servo.link)[-1]
+        mounts = self.true_model.mounts
+        self._frame_poses.record(self._n, lambda: flange @ mounts["camera"])
+        self._ping_poses.record(self._n, lambda: flange @ mounts["sonar"])
 
     def _contact_step(self, flange: np.ndarray) -> None:
         """Touch, presses and collisions for this step; far from the wall, plan the next check.
@@ -458,16 +446,18 @@ class SimWorld:
         return sample_index_at(t_s, self.t0_s, self.sim.sonar_hz)
 
     def sonar_sample_time(self, k: int) -> float:
-        return sample_time(k, self.t0_s, self.sim.sonar_hz)
+        return self._ping_poses.time(k)
 
     def sonar_reading(self, k: int) -> tuple[float | None, str]:
-        """Ping ``k``, measured with the arm where it is now (call at the ping's time)."""
+        """Ping ``k``, measured with the arm where it was at the ping's time (where it is now
+        for a ping not due yet or too old to be kept)."""
         with self._lock:
             self.advance()
-            now = self.now()
+            pose = self._ping_poses.get(k)
+            now = self.now() if pose is None else self._ping_poses.time(k)
             echo = true_echo(
                 self.scene,
-                self.true_sonar_pose(),
+                self.true_sonar_pose() if pose is None else pose,
                 self.sim.sonar_cone_deg,
                 self.sim.sonar_max_incidence_deg,
             )

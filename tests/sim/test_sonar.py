@@ -11,6 +11,7 @@ from wheelarm.clock import LockstepClock
 from wheelarm.geometry import make_pose, rot_x
 
 from .conftest import Rig, make_config
+from .test_contact import finger_velocity
 
 
 def sonar_facing_wall(world: SimWorld, u: float, v: float, height_m: float, tilt_deg: float):
@@ -109,3 +110,28 @@ async def test_readings_come_at_the_configured_rate_and_wait_for_the_next_ping(
         assert reading.stamp_s <= rig.clock.now() < reading.stamp_s + 0.0051
         stamps.append(reading.stamp_s)
     assert np.allclose(np.diff(stamps), 1 / 16)
+
+
+async def test_a_ping_read_late_measures_the_arm_where_it_was_at_the_ping(rig_factory) -> None:
+    """A busy host asks for a ping late; the sensor measured at the ping's time all the same,
+    as the HC-SR04 does, so the reading's stamp and its distance belong together."""
+    rig: Rig = await rig_factory(
+        "sim.sonar_noise_m=0", "sim.faults.sonar_dropout_rate=0", "sim.faults.sonar_outlier_rate=0"
+    )
+    world = rig.world
+    away = finger_velocity(world, 0.05 * np.asarray(world.scene.normal_base))
+
+    async def move_until(until_s: float) -> None:
+        while rig.clock.now() < until_s - 1e-12:
+            await rig.arm.command_velocity(away)
+            await rig.clock.advance(min(0.01, until_s - rig.clock.now()))
+
+    k = world.sonar_sample_index_at(rig.clock.now()) + 2
+    await move_until(world.sonar_sample_time(k))
+    at_ping = world.sonar_true_range()
+    await move_until(rig.clock.now() + 0.2)
+    now = world.sonar_true_range()
+    assert at_ping is not None and now is not None and now - at_ping > 0.005
+    distance, status = world.sonar_reading(k)
+    assert status == "ok"
+    assert distance == pytest.approx(at_ping, abs=1e-9)
