@@ -73,6 +73,12 @@ class Phone:
 
     # geometry -----------------------------------------------------------------------------
 
+    def center(self, testid: str) -> tuple[float, float]:
+        """The middle of the element with that test id, in CSS px of the page."""
+        box = self.page.locator(f"[data-testid={testid}]").bounding_box()
+        assert box is not None, f"{testid} is not laid out"
+        return box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+
     def video_box(self) -> dict[str, float]:
         box = self.page.locator("[data-testid=video]").bounding_box()
         assert box is not None, "the video element is not laid out"

@@ -210,7 +210,7 @@ def test_stop_halts_a_running_task(new_phone: Callable[..., Phone], ready: AppSe
         "document.querySelector('[data-testid=status]').dataset.state)",
         timeout=30000,
     )
-    phone.page.touchscreen.tap(*center(phone, "stop"))
+    phone.page.touchscreen.tap(*phone.center("stop"))
     phone.wait_attr("status", "data-state", "stopped")
     assert ready.status()["state"] == "stopped"
     assert wait_still(ready) < 0.001, "the arm still moves after STOP"
@@ -392,12 +392,6 @@ def test_the_real_status_has_no_accessibility_problem(
         found = axe_problems(phone.page) + size_problems(phone.page) + clipped_problems(phone.page)
         problems += [f"{viewport}: {problem}" for problem in found]
     assert problems == [], "\n".join(problems)
-
-
-def center(phone: Phone, testid: str) -> tuple[float, float]:
-    box = phone.page.locator(f"[data-testid={testid}]").bounding_box()
-    assert box is not None
-    return box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
 
 
 def test_the_pairing_token_is_nowhere_in_the_log_after_a_gui_session(

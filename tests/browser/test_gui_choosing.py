@@ -70,7 +70,7 @@ def closeup_centre_rgb(phone: Phone) -> list[int]:
 
 def test_near_a_button_chooses_it_a_bare_wall_is_refused_at_1x_and_2x(phone: Phone) -> None:
     check_near_and_far(phone, BUTTON_PX)
-    phone.page.touchscreen.tap(*center(phone, "zoom"))
+    phone.page.touchscreen.tap(*phone.center("zoom"))
     phone.wait_attr("video", "data-zoom", "2 160 120")  # around the picture's centre
     assert phone.page.inner_text("[data-testid=zoom]") == "Zoom 2×"
     assert phone.attr("zoom", "aria-pressed") == "true"
@@ -129,12 +129,6 @@ def test_double_tap_pinch_and_drag_zoom_and_move_the_picture(phone: Phone) -> No
     assert phone.page.is_hidden("[data-testid=confirm]"), "a pinch chose nothing"
     assert phone.sent_of("target") == [] or all(not t["confirm"] for t in phone.sent_of("target"))
     assert phone.js_errors == []
-
-
-def center(phone: Phone, testid: str) -> tuple[float, float]:
-    box = phone.page.locator(f"[data-testid={testid}]").bounding_box()
-    assert box is not None
-    return box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
 
 
 def test_two_quick_taps_with_a_touch_elsewhere_between_are_two_choices(phone: Phone) -> None:

@@ -283,7 +283,7 @@ def test_stop_goes_over_socket_and_http_and_clears_a_preview(
 ) -> None:
     phone.page.touchscreen.tap(*phone.video_point(160, 120, 640, 480))
     phone.page.wait_for_selector("[data-testid=confirm]:not([disabled])")
-    phone.page.touchscreen.tap(*_center(phone, "stop"))
+    phone.page.touchscreen.tap(*phone.center("stop"))
     wait_commands(double, "stop")
     phone.page.wait_for_selector("[data-testid=confirm]", state="hidden")
     assert any(cmd == "stop" for cmd, _ in double.s.http)
@@ -613,12 +613,6 @@ def test_motion_limits_during_a_press_and_power_loss_are_said_once(
     double.s.powered, double.s.motion = True, None
     assert _status_text(phone, "Ready") == "Ready: tap a button in the picture."
     assert phone.js_errors == []
-
-
-def _center(phone: Phone, testid: str) -> tuple[float, float]:
-    box = phone.page.locator(f"[data-testid={testid}]").bounding_box()
-    assert box is not None
-    return box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
 
 
 def test_no_script_errors(phone: Phone) -> None:
