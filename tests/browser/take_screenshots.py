@@ -1,6 +1,7 @@
 """Write the README's GUI screenshots (docs/gui-*.png) from the real app on the simulator.
 
-Run: python tests/browser/take_screenshots.py   (needs playwright and Debian's chromium)
+Run: python tests/browser/take_screenshots.py [NAME ...]   (needs playwright and Debian's
+chromium); with names (``gui-portrait-failed``) only those shots are taken again.
 
 Each shot is a fresh phone: paired, live picture, round-trip time shown. ``confirm`` taps the
 button nearest the image centre and waits for the server's snapped answer; ``task`` confirms it
@@ -8,9 +9,10 @@ too and waits until the arm approaches the button, so the stream shows the visio
 the planned finger path; ``power-off`` taps the Arm button, which asks before switching off;
 ``keyboard`` tabs to the left stick, to show the focus ring a keyboard user sees;
 ``zoom-confirm`` zooms in 2× and then taps, to show the close-up of the chosen button;
-``scanning`` turns the scan on and shows the first button on offer. The ``task``
-shot runs on simulated lockstep time, which waits for the vision: on a busy machine the
-real-time simulator may not map the panel before the task's timeout.
+``scanning`` turns the scan on and shows the first button on offer; ``failed`` confirms, then
+freezes the simulated camera during the approach until the task gives up. The ``task`` and
+``failed`` shots run on simulated lockstep time, which waits for the vision: on a busy machine
+the real-time simulator may not map the panel before the task's timeout.
 """
 
 from __future__ import annotations
@@ -37,7 +39,10 @@ REALTIME_SHOTS = [
     ("gui-portrait-scanning", PORTRAIT, "scanning"),
     ("gui-tablet", TABLET, ""),
 ]
-LOCKSTEP_SHOTS = [("gui-portrait-task", PORTRAIT, "task")]
+LOCKSTEP_SHOTS = [
+    ("gui-portrait-task", PORTRAIT, "task"),
+    ("gui-portrait-failed", PORTRAIT, "failed"),
+]
 TASK_WAIT_MS = 90000
 
 
@@ -62,7 +67,7 @@ def shoot(browser: Any, app: AppServer, name: str, viewport: dict[str, int], act
     if action == "zoom-confirm":
         phone.page.click("[data-testid=zoom]")
         phone.page.wait_for_function("document.querySelector('[data-testid=video]').dataset.zoom")
-    if action in ("confirm", "task", "zoom-confirm"):
+    if action in ("confirm", "task", "zoom-confirm", "failed"):
         tap_central_button(phone, app)
     if action == "scanning":
         phone.page.click("[data-testid=scan]")
@@ -82,7 +87,18 @@ def shoot(browser: Any, app: AppServer, name: str, viewport: dict[str, int], act
         phone.page.wait_for_function(
             "document.querySelector('[data-testid=status]').innerText.includes('Target tracked')"
         )
-    phone.wait_frames(2)
+    if action == "failed":
+        # The camera freezing mid-approach: the task gives up and says why and what to do.
+        phone.page.click("[data-testid=confirm]")
+        phone.wait_attr("status", "data-state", "approaching", TASK_WAIT_MS)
+        app.post("/api/sim/fault", {"kind": "camera_freeze", "duration_s": 3600})
+        phone.wait_attr("status", "data-state", "aborted", TASK_WAIT_MS)
+        app.request("DELETE", "/api/sim/fault")
+        phone.page.wait_for_function(
+            "!document.querySelector('[data-testid=status]').innerText.includes('injected fault')"
+        )
+    else:
+        phone.wait_frames(2)
     path = DOCS / f"{name}.png"
     phone.page.screenshot(path=str(path))
     if action == "task":
@@ -93,8 +109,14 @@ def shoot(browser: Any, app: AppServer, name: str, viewport: dict[str, int], act
     return path
 
 
-def main() -> int:
+def main(names: list[str]) -> int:
     from playwright.sync_api import sync_playwright
+
+    known = {shot[0] for shot in REALTIME_SHOTS + LOCKSTEP_SHOTS}
+    unknown = sorted(set(names) - known)
+    if unknown:
+        print(f"no such shot: {', '.join(unknown)} (known: {', '.join(sorted(known))})")
+        return 2
 
     path = chromium_path()
     if path is None:
@@ -103,7 +125,13 @@ def main() -> int:
     DOCS.mkdir(exist_ok=True)
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=path, args=launch_args())
-        for overrides, shots in [((), REALTIME_SHOTS), (("sim.clock=lockstep",), LOCKSTEP_SHOTS)]:
+        for overrides, all_shots in [
+            ((), REALTIME_SHOTS),
+            (("sim.clock=lockstep",), LOCKSTEP_SHOTS),
+        ]:
+            shots = [shot for shot in all_shots if not names or shot[0] in names]
+            if not shots:
+                continue
             app = AppServer(TOKEN, overrides).start()
             try:
                 for name, viewport, action in shots:
@@ -115,4 +143,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))
