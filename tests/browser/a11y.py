@@ -141,3 +141,24 @@ _FOCUS_SCRIPT = """
 def focus_ring_problem(page: Any) -> str:
     """Why the focused element's ring is not clearly visible; empty when it is."""
     return str(page.evaluate(_FOCUS_SCRIPT, [MIN_FOCUS_RING_PX, MIN_FOCUS_CONTRAST]))
+
+
+def page_problems(page: Any) -> list[str]:
+    """Every check above on the page as it is."""
+    return axe_problems(page) + size_problems(page) + clipped_problems(page)
+
+
+def problems_in_every_viewport(page: Any, viewports: dict[str, dict[str, int]]) -> list[str]:
+    """The problems of the page at each viewport in turn (the phone turned, a tablet): the same
+    browser context resized, so a state is reached once, not once per size."""
+    problems = []
+    for name, size in viewports.items():
+        page.set_viewport_size(size)
+        # Two animation frames: the layout of the new size has been computed and painted.
+        page.evaluate(
+            "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))"
+        )
+        width = page.evaluate("() => window.innerWidth")
+        assert width == size["width"], f"{name}: the page is {width} px wide"
+        problems += [f"{name}: {problem}" for problem in page_problems(page)]
+    return problems

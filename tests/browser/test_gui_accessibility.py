@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import pytest
-from a11y import axe_problems, clipped_problems, size_problems
+from a11y import problems_in_every_viewport
 from gui_helpers import VIEWPORTS as GUI_VIEWPORTS
 from gui_helpers import Phone
 from protocol_double import ProtocolDouble
@@ -116,24 +116,8 @@ STATES: dict[str, Callable[[Phone, ProtocolDouble], None]] = {
 }
 
 
-def all_problems(phone: Phone) -> list[str]:
-    return axe_problems(phone.page) + size_problems(phone.page) + clipped_problems(phone.page)
-
-
-def problems_in_every_viewport(phone: Phone) -> list[str]:
-    """The problems of the page as it is, at each viewport in turn (the phone turned, a tablet):
-    the same browser context at another size, so one state is reached once, not three times."""
-    problems = []
-    for viewport in VIEWPORTS:
-        phone.page.set_viewport_size(GUI_VIEWPORTS[viewport])
-        # Two animation frames: the layout of the new size has been computed and painted.
-        phone.page.evaluate(
-            "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))"
-        )
-        width = phone.page.evaluate("() => window.innerWidth")
-        assert width == GUI_VIEWPORTS[viewport]["width"], f"{viewport}: the page is {width} px wide"
-        problems += [f"{viewport}: {problem}" for problem in all_problems(phone)]
-    return problems
+def problems_of(phone: Phone) -> list[str]:
+    return problems_in_every_viewport(phone.page, {name: GUI_VIEWPORTS[name] for name in VIEWPORTS})
 
 
 @pytest.mark.parametrize("state", list(STATES))
@@ -142,7 +126,7 @@ def test_no_accessibility_problem(
 ) -> None:
     phone = open_phone(new_phone, double, VIEWPORTS[0])
     STATES[state](phone, double)
-    problems = problems_in_every_viewport(phone)
+    problems = problems_of(phone)
     assert problems == [], "\n".join(problems)
     assert phone.js_errors == []
 
@@ -153,7 +137,7 @@ def test_view_only_phone_has_no_accessibility_problem(
     open_phone(new_phone, double, "phone_tall")  # the phone in control
     second = open_phone(new_phone, double, VIEWPORTS[0])
     second.page.wait_for_selector("[data-testid=takeover]", state="visible")
-    problems = problems_in_every_viewport(second)
+    problems = problems_of(second)
     assert problems == [], "\n".join(problems)
 
 
@@ -163,7 +147,7 @@ def test_pairing_screen_has_no_accessibility_problem(
     phone = new_phone(VIEWPORTS[0])
     phone.page.goto(f"{double.url}/")
     phone.page.wait_for_selector("#pairing", state="visible")
-    problems = problems_in_every_viewport(phone)
+    problems = problems_of(phone)
     assert problems == [], "\n".join(problems)
 
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from a11y import axe_problems, clipped_problems, size_problems
+from a11y import problems_in_every_viewport
 from app_server import AppServer, button_radius_px, camera_pose, running_app
 from gui_helpers import VIEWPORTS, Phone
 
@@ -380,17 +380,9 @@ def test_the_real_status_has_no_accessibility_problem(
     resized, so the page is loaded once, not once per size."""
     phone = open_phone(new_phone, ready, A11Y_VIEWPORTS[0])
     phone.page.wait_for_function("document.getElementById('status-details').children.length > 0")
-    problems = []
-    for viewport in A11Y_VIEWPORTS:
-        phone.page.set_viewport_size(VIEWPORTS[viewport])
-        # Two animation frames: the layout of the new size has been computed and painted.
-        phone.page.evaluate(
-            "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))"
-        )
-        width = phone.page.evaluate("() => window.innerWidth")
-        assert width == VIEWPORTS[viewport]["width"], f"{viewport}: the page is {width} px wide"
-        found = axe_problems(phone.page) + size_problems(phone.page) + clipped_problems(phone.page)
-        problems += [f"{viewport}: {problem}" for problem in found]
+    problems = problems_in_every_viewport(
+        phone.page, {name: VIEWPORTS[name] for name in A11Y_VIEWPORTS}
+    )
     assert problems == [], "\n".join(problems)
 
 
