@@ -405,4 +405,6 @@ def test_the_pairing_token_is_nowhere_in_the_log_after_a_gui_session(
     log = "".join(ready.output)
     assert "GET /ws" in log and "POST /api/stop" in log  # the access log is in there
     assert ready.token not in log
+    # Nothing the page asks for is missing (a browser asks for /favicon.ico without an icon).
+    assert '" 404 ' not in log, [line for line in ready.output if '" 404 ' in line]
     assert "token=" not in phone.page.url  # nor in the address bar for the next screenshot
