@@ -38,8 +38,6 @@ from wheelarm.task import PressTask, TaskInputs, TaskResult, TaskState, rough_re
 from wheelarm.topics import Topic
 from wheelarm.vision.button_choice import ButtonChoice, blob_json
 from wheelarm.vision.pipeline import VisionPipeline
-from wheelarm.vision.sift_tracker import to_gray
-from wheelarm.vision.snap import snap_to_button
 from wheelarm.web.stream import Overlay
 
 log = logging.getLogger(__name__)
@@ -306,8 +304,8 @@ class App:
         radius = self.buttons.snap_radius_px(snap_radius_px)
         answer: dict[str, Any] = {"frame_seq": frame_seq, "tap": [x, y], "snap_radius_px": radius}
         if snap_radius_px is None:
-            gray = to_gray(frame.image)
-            sx, sy = await self.clock.run_blocking(snap_to_button, gray, (x, y), radius)
+            blob = await self.buttons.nearest(frame, (x, y), radius)
+            sx, sy = (x, y) if blob is None else blob.center_px
             return {"x": sx, "y": sy, "snapped": (sx, sy) != (x, y), **answer}
         button = blob_json(await self.buttons.button_at(frame, (x, y), radius))
         return {"x": button["x"], "y": button["y"], "snapped": True, "button": button, **answer}

@@ -37,11 +37,17 @@ class ButtonChoice:
             return self.min_snap_radius_px
         return min(max(requested_px, self.min_snap_radius_px), MAX_SNAP_RADIUS_PX)
 
+    async def nearest(
+        self, frame: Frame, pixel: tuple[float, float], radius_px: float
+    ) -> ButtonBlob | None:
+        """The button a tap at ``pixel`` of ``frame`` means, or None on a bare wall."""
+        return await self.clock.run_blocking(nearest_button, to_gray(frame.image), pixel, radius_px)
+
     async def button_at(
         self, frame: Frame, pixel: tuple[float, float], radius_px: float
     ) -> ButtonBlob:
         """The button a tap at ``pixel`` of ``frame`` means; refused (422) on a bare wall."""
-        blob = await self.clock.run_blocking(nearest_button, to_gray(frame.image), pixel, radius_px)
+        blob = await self.nearest(frame, pixel, radius_px)
         if blob is None:
             raise TargetRejectedError(NO_BUTTON, status=422)
         return blob
