@@ -41,7 +41,7 @@ from wheelarm.vision.target import TargetEstimate
 
 log = logging.getLogger(__name__)
 
-TaskState = Literal["selecting", "mapping", "approaching", "pressing", "retracting"]
+TaskState = Literal["selecting", "mapping", "approaching", "pressing", "knocking", "retracting"]
 Outcome = Literal["done", "aborted", "stopped"]
 
 POLL_S = 0.02  # the task checks its conditions at the control rate's order of magnitude
@@ -60,6 +60,8 @@ PACED_MAX_S = 90.0  # ... and of wall time at most (s)
 RETRACT_TIMEOUT_S = 15.0
 FROZEN_CAMERA_S = 0.5  # no new frame for this long: the camera is not delivering
 STUCK_WINDOW = 20  # contact readings (0.4 s at 50 Hz) all bit-identical: the sensor is stuck
+HOLD_WEAK_FRACTION = 0.8  # a hold whose force stays below this share of the press force ...
+HOLD_WEAK_S = 0.2  # ... this long has let go (s)
 EXPLORE_SPEED_MPS = 0.04
 # The exploratory motion moves at most this far between two frames the vision looks at (LK
 # follows the corners frame to frame), and never slower than the floor below.
@@ -148,6 +150,23 @@ class FrozenReading:
         return full and self._recent[0] > 0 and len(set(self._recent)) == 1
 
 
+class HoldForceCheck:
+    """True once the force has stayed below ``HOLD_WEAK_FRACTION`` of the press force for
+    ``HOLD_WEAK_S``: a hold no longer holds (a reading's noise dips it only for an instant)."""
+
+    def __init__(self, press_force_n: float) -> None:
+        self._floor_n = HOLD_WEAK_FRACTION * press_force_n
+        self._since_s: float | None = None
+
+    def update(self, force_n: float, now_s: float) -> bool:
+        if force_n >= self._floor_n:
+            self._since_s = None
+            return False
+        if self._since_s is None:
+            self._since_s = now_s
+        return now_s - self._since_s >= HOLD_WEAK_S
+
+
 class TiltedMapCheck:
     """True when, since the map turned good, the scale took almost none of the sonar's readings
     and rejected ``OBLIQUE_READINGS`` as too oblique to the map's panel: the map is wrong."""
@@ -216,9 +235,15 @@ class SettleTimer:
 class PressTask:
     """One press, from an accepted touch to done/aborted/stopped."""
 
-    def __init__(self, inputs: TaskInputs, on_state: Callable[[TaskState], None]) -> None:
+    def __init__(
+        self,
+        inputs: TaskInputs,
+        on_state: Callable[[TaskState], None],
+        hold_s: float | None = None,
+    ) -> None:
         self.io = inputs
         self.cfg = inputs.config.task
+        self.hold_s = self.cfg.hold_s if hold_s is None else hold_s
         self._on_state = on_state
         self.state: TaskState = "selecting"
         self.started_s = inputs.clock.now()
@@ -246,10 +271,7 @@ class PressTask:
         joints = self.io.joints.latest()
         self._start_q = None if joints is None else joints.positions_rad.copy()
         try:
-            await self._mapping()
-            await self._approaching()
-            await self._pressing()
-            await self._retracting(home=True)
+            await self._steps()
         except TaskAbort as abort:
             log.info("press task aborted: %s", abort.reason)
             if abort.retract:
@@ -271,6 +293,12 @@ class PressTask:
             self.io.vision.clear_target()
         self.io.control.hold()
         return self._result("done", None)
+
+    async def _steps(self) -> None:
+        await self._mapping()
+        await self._approaching()
+        await self._pressing()
+        await self._retracting(home=True)
 
     def _result(self, outcome: Outcome, reason: str | None) -> TaskResult:
         return TaskResult(
@@ -392,11 +420,7 @@ class PressTask:
         )
         await self._press_stroke(reach_m)
         self._pressed_at_s = self.io.clock.now()
-        hold_until = self.io.clock.now() + self.cfg.hold_s
-        while self.io.clock.now() < hold_until:
-            await self.io.clock.sleep(POLL_S / 2)
-            self._check_stop_or_cancel()
-            self._note_force()
+        await self._hold()
 
     async def _press_stroke(self, reach_m: float) -> None:
         """Until the press force is reached; aborts when the stroke ends without it."""
@@ -496,6 +520,28 @@ class PressTask:
     def coast_s(self) -> float:
         """How long the servos go on by themselves when the host stops (their watchdog)."""
         return self.io.control.arm.capabilities.coast_s
+
+    async def _hold(self) -> None:
+        """Keep the press for ``hold_s``: STOP, cancel, a frozen sensor and a lost camera end it,
+        and so does a force that falls out of the press window (the finger slipped or the sensor
+        died); the control loop backs off above ``task.max_force_n``."""
+        frozen = FrozenReading()
+        weak = HoldForceCheck(self.cfg.press_force_n)
+        hold_until = self.io.clock.now() + self.hold_s
+        while self.io.clock.now() < hold_until:
+            await self.io.clock.sleep(POLL_S / 2)
+            self._check_stop_or_cancel()
+            self._camera_delivering()
+            reading = self._note_force()
+            if reading is not None and frozen.update(reading.force):
+                raise TaskAbort(
+                    "the finger sensor reading is frozen: check the sensor and its cable"
+                )
+            if weak.update(self._force_n(reading), self.io.clock.now()):
+                raise TaskAbort(
+                    f"the force fell below {self.cfg.press_force_n:.0f} N while holding: the "
+                    "finger slipped off the button, or the finger sensor stopped responding"
+                )
 
     def _note_force(self) -> ContactReading | None:
         reading = self.io.contacts.latest()
@@ -664,15 +710,22 @@ class PressTask:
         if self.io.control.mode == "fault":
             raise TaskAbort(f"the arm stopped: {self.io.control.fault}", retract=False)
 
-    def _check_common(self, allow_lost: bool) -> None:
-        self._check_stop_or_cancel()
+    def _camera_delivering(self) -> bool:
+        """False while no new frame comes; aborts once that lasted ``task.lost_timeout_s``."""
         now = self.io.clock.now()
         frame = self.io.frames.latest()
-        if frame is None or now - frame.stamp_s > FROZEN_CAMERA_S:
-            self._lost_since_s = self._lost_since_s or now
-            if now - self._lost_since_s > self.cfg.lost_timeout_s:
-                raise TaskAbort("the camera stopped sending images")
+        if frame is not None and now - frame.stamp_s <= FROZEN_CAMERA_S:
+            return True
+        self._lost_since_s = self._lost_since_s or now
+        if now - self._lost_since_s > self.cfg.lost_timeout_s:
+            raise TaskAbort("the camera stopped sending images")
+        return False
+
+    def _check_common(self, allow_lost: bool) -> None:
+        self._check_stop_or_cancel()
+        if not self._camera_delivering():
             return
+        now = self.io.clock.now()
         ready = self.io.vision.readiness()
         lost = not ready.tracking or (not allow_lost and ready.map_lost)
         if lost:
