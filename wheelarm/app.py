@@ -11,6 +11,7 @@ from contextlib import AsyncExitStack
 from dataclasses import dataclass
 from typing import Any, Literal, cast
 
+from wheelarm.actions import ACTION_KINDS, PRESS, Action
 from wheelarm.clock import Clock, LockstepClock, RealClock
 from wheelarm.config import Config
 from wheelarm.control.jog import JogCommandError
@@ -31,6 +32,7 @@ from wheelarm.drivers import (
 from wheelarm.errors import HardwareFaultError, TargetRejectedError
 from wheelarm.give_way import GiveWay
 from wheelarm.kinematics import ArmModel
+from wheelarm.knock_task import KnockTask
 from wheelarm.priority import worker_pool
 from wheelarm.range_window import RangeWindow
 from wheelarm.supervisor import Supervisor
@@ -53,6 +55,7 @@ State = Literal[
     "mapping",
     "approaching",
     "pressing",
+    "knocking",
     "retracting",
     "done",
     "aborted",
@@ -69,6 +72,8 @@ class TaskOutcome:
     reason: str | None
     duration_s: float
     surface_error_m: float | None = None  # first touch past (+) the surface the vision saw
+    action: Action = PRESS
+    knocked: int = 0  # the knocks that reached the knock force
 
 
 def resolve_token(config: Config) -> str:
@@ -114,6 +119,7 @@ class App:
         self.vision: VisionPipeline
         self.model: ArmModel
         self.task: PressTask | None = None
+        self.task_action = PRESS  # what the running (or last) task was asked to do
         self._task_future: asyncio.Task[None] | None = None
         # The mapper's bundle adjustment gets its own thread so it never delays tracking (on
         # the lockstep clock the pipeline maps inline instead, so that a seed fixes the run).
@@ -291,60 +297,96 @@ class App:
         return frame
 
     async def preview_target(
-        self, x: float, y: float, frame_seq: int | None, snap_radius_px: float | None = None
+        self,
+        x: float,
+        y: float,
+        frame_seq: int | None,
+        snap_radius_px: float | None = None,
+        action: Action = PRESS,
     ) -> dict[str, Any]:
         """Where a tap would aim: snapped to a nearby button, not yet started.
 
         The snap uses the frame the user saw (``_seen_frame``); ``tap`` echoes the tapped pixel
         so the GUI can tell which tap a late answer belongs to. A client that sends
-        ``snap_radius_px`` asks for a button: a tap with none that near is refused (422).
+        ``snap_radius_px`` asks for a button: a tap with none that near is refused (422),
+        unless the action is a knock, which needs none (``button`` null). ``actions`` lists
+        what the tap allows: every action on a button, only a knock on a bare surface.
         """
         self._check_pixel(x, y)
         frame = self._seen_frame(frame_seq)
         radius = self.buttons.snap_radius_px(snap_radius_px)
-        answer: dict[str, Any] = {"frame_seq": frame_seq, "tap": [x, y], "snap_radius_px": radius}
+        answer: dict[str, Any] = {
+            "frame_seq": frame_seq,
+            "tap": [x, y],
+            "snap_radius_px": radius,
+            "actions": list(ACTION_KINDS),
+        }
         if snap_radius_px is None:
             blob = await self.buttons.nearest(frame, (x, y), radius)
             sx, sy = (x, y) if blob is None else blob.center_px
             return {"x": sx, "y": sy, "snapped": (sx, sy) != (x, y), **answer}
-        button = blob_json(await self.buttons.button_at(frame, (x, y), radius))
+        if not action.needs_button:
+            blob = await self.buttons.nearest(frame, (x, y), radius)
+            if blob is None:
+                answer["actions"] = ["knock"]
+                return {"x": x, "y": y, "snapped": False, "button": None, **answer}
+            button = blob_json(blob)
+        else:
+            button = blob_json(await self.buttons.button_at(frame, (x, y), radius))
         return {"x": button["x"], "y": button["y"], "snapped": True, "button": button, **answer}
 
     async def select_target(
-        self, x: float, y: float, frame_seq: int | None, snap_radius_px: float | None = None
+        self,
+        x: float,
+        y: float,
+        frame_seq: int | None,
+        snap_radius_px: float | None = None,
+        action: Action = PRESS,
     ) -> dict[str, Any]:
-        """A confirmed touch: take the template from that frame and start the press task.
+        """A confirmed touch: take the template from that frame and start the action's task.
 
-        With ``snap_radius_px`` the touch must be on a button or that near one (else 422), as
-        in ``preview_target``; the task aims at that button's centre.
+        With ``snap_radius_px`` a press or a hold must be on a button or that near one (else
+        422), as in ``preview_target``; the task aims at that button's centre. A knock aims at
+        the pixel as given, needs no button and tracks none: the sonar gives its depth.
         """
         self._check_pixel(x, y)
         if self.task_running():
             raise TargetRejectedError("a press task is already running: cancel it first")
         self._ready_to_move()
         aim = (x, y)
-        if snap_radius_px is not None:
+        if snap_radius_px is not None and action.needs_button:
             radius = self.buttons.snap_radius_px(snap_radius_px)
             button = await self.buttons.button_at(self._seen_frame(frame_seq), aim, radius)
             aim = button.center_px
-        self._refuse_if_clearly_unreachable(*aim)
-        sx, sy = await self.vision.select(aim, frame_seq)
-        self.task = PressTask(
-            TaskInputs(
-                self.config,
-                self.clock,
-                self.control,
-                self.vision,
-                self.topics.frames,
-                self.topics.joints,
-                self.topics.contacts,
-                self.model,
-                self._recent_ranges,
-            ),
-            self._task_state,
+        range_m = self._refuse_if_clearly_unreachable(*aim)
+        inputs = TaskInputs(
+            self.config,
+            self.clock,
+            self.control,
+            self.vision,
+            self.topics.frames,
+            self.topics.joints,
+            self.topics.contacts,
+            self.model,
+            self._recent_ranges,
         )
+        task: PressTask
+        if action.kind == "knock":
+            if range_m is None:
+                raise TargetRejectedError(
+                    "the distance sensor gets no echo from that surface: a knock needs its "
+                    "distance; point the camera straight at it, 20–50 cm away"
+                )
+            assert action.knocks is not None
+            task = KnockTask(inputs, self._task_state, aim, range_m, action.knocks)
+            sx, sy = aim
+        else:
+            sx, sy = await self.vision.select(aim, frame_seq)
+            task = PressTask(inputs, self._task_state, hold_s=action.hold_s)
+        self.task = task
+        self.task_action = action
         self._state = "selecting"
-        self._task_future = asyncio.create_task(self._run_task(self.task), name="press task")
+        self._task_future = asyncio.create_task(self._run_task(task), name="press task")
         return {"x": sx, "y": sy, "snapped": (sx, sy) != (x, y), "frame_seq": frame_seq}
 
     async def list_buttons(self, frame_seq: int | None) -> dict[str, Any]:
@@ -355,7 +397,8 @@ class App:
         buttons = await self.buttons.buttons_in(frame)
         return {"frame_seq": frame.seq, "width": width, "height": height, "buttons": buttons}
 
-    def _refuse_if_clearly_unreachable(self, x: float, y: float) -> None:
+    def _refuse_if_clearly_unreachable(self, x: float, y: float) -> float | None:
+        """The sonar's recent range (m), or None; 409 when the point is clearly out of reach."""
         # A median of several fresh readings: one sonar outlier must not refuse a reachable
         # button (nor wave through an unreachable one).
         range_m = self._recent_ranges.median_m(
@@ -363,10 +406,11 @@ class App:
         )
         joints = self.topics.joints.latest()
         if range_m is None or joints is None:
-            return  # the map-based check after mapping still guards the approach
+            return range_m  # the map-based check after mapping still guards the approach
         reason = rough_reach_reason(self.model, self.config, joints.positions_rad, (x, y), range_m)
         if reason is not None:
             raise TargetRejectedError(reason, status=409)
+        return range_m
 
     async def _run_task(self, task: PressTask) -> None:
         try:
@@ -376,7 +420,12 @@ class App:
             self.halt("press task failed")
             result = TaskResult("aborted", f"internal error: {exc}", 0.0)
         self.last_task = TaskOutcome(
-            result.outcome, result.reason, result.duration_s, result.surface_error_m
+            result.outcome,
+            result.reason,
+            result.duration_s,
+            result.surface_error_m,
+            self.task_action,
+            task.knocked if isinstance(task, KnockTask) else 0,
         )
         self._state = result.outcome
         self.task = None
@@ -464,12 +513,16 @@ class App:
             "fault": self.fault,
             "warning": self.warning,
             "motion": self._motion_status(),
+            "task": self._task_status(),
             "last_task": (
                 {
                     "outcome": self.last_task.outcome,
                     "reason": self.last_task.reason,
                     "duration_s": self.last_task.duration_s,
                     "surface_error_m": self.last_task.surface_error_m,
+                    **self.last_task.action.as_dict(),
+                    "label": self.last_task.action.label(),
+                    "knocked": self.last_task.knocked,
                 }
                 if self.last_task
                 else None
@@ -480,6 +533,14 @@ class App:
                 kind: {"ok": h.ok, "message": h.message} for kind, h in self._health().items()
             },
         }
+
+    def _task_status(self) -> dict[str, Any] | None:
+        """The running task's action, and how far a knock has got (null while none runs)."""
+        task = self.task
+        if task is None:
+            return None
+        knocked = task.knocked if isinstance(task, KnockTask) else 0
+        return {**self.task_action.as_dict(), "label": self.task_action.label(), "knocked": knocked}
 
     def _vision_status(self) -> dict[str, Any]:
         if not self._started:

@@ -124,10 +124,15 @@ class CommandLayer:
         return Reply({"ok": True, "command": "takeover"}, ws_type=None)
 
     async def _target(self, req: TargetRequest, caller: Caller) -> Reply:
+        action = req.action_asked()
         if req.confirm:
-            started = await self.app.select_target(req.x, req.y, req.frame_seq, req.snap_radius_px)
-            return Reply(started, 202, "target_started")
-        preview = await self.app.preview_target(req.x, req.y, req.frame_seq, req.snap_radius_px)
+            started = await self.app.select_target(
+                req.x, req.y, req.frame_seq, req.snap_radius_px, action
+            )
+            return Reply({**started, **action.as_dict()}, 202, "target_started")
+        preview = await self.app.preview_target(
+            req.x, req.y, req.frame_seq, req.snap_radius_px, action
+        )
         return Reply(preview, 200, "target_preview")
 
     async def _cancel(self, _: EmptyRequest, caller: Caller) -> Reply:

@@ -7,6 +7,8 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from wheelarm.actions import Action, parse_action
+
 Axis = Annotated[float, Field(ge=-1.0, le=1.0)]
 
 
@@ -30,15 +32,23 @@ class TargetRequest(Message):
     # How far from a button the tap may land (image px, the finger's reach at the client's
     # zoom); given, a tap on no button is refused. The server clamps it to a sane range.
     snap_radius_px: float | None = Field(None, gt=0)
+    # What to do there (wheelarm/actions.py); the values are checked by ``action_asked``.
+    action: str = "press"
+    hold_s: float | None = None
+    knocks: int | None = None
 
-    @field_validator("x", "y", "snap_radius_px", mode="before")
+    def action_asked(self) -> Action:
+        """The action named, or TargetRejectedError (422) saying what is wrong with it."""
+        return parse_action(self.action, self.hold_s, self.knocks)
+
+    @field_validator("x", "y", "snap_radius_px", "hold_s", mode="before")
     @classmethod
     def _number(cls, value: object) -> object:
         if isinstance(value, int) and not isinstance(value, bool):
             return float(value)
         return value
 
-    @field_validator("x", "y", "snap_radius_px")
+    @field_validator("x", "y", "snap_radius_px", "hold_s")
     @classmethod
     def _finite(cls, value: float | None) -> float | None:
         if value is not None and not math.isfinite(value):
