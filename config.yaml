@@ -170,7 +170,7 @@ sim:
   sonar_max_incidence_deg: 35.0  # no echo when the beam edge nearest the wall normal is more oblique (deg)
   start_joints_rad: [0.0, 1.755, -2.41, 0.655, 0.0]  # arm pose at start, encoder angles (rad)
   physics_dt_s: 0.002      # physics substep; servo, contact and presses integrate at this step (s)
-  scene: elevator          # elevator (textured panel on a wall) or test_pattern (flat, high contrast)
+  scene: elevator          # elevator (textured panel on a wall), test_pattern (flat, high contrast), or door (a wooden door with frame and handle, no buttons: for knocking)
   motion_blur: false       # blur each frame along the camera motion during the exposure
   render_finger: false     # draw the finger (dark rod, white marker ball on the tip) into the image, as the real camera sees it; `wheelarm calibrate finger` needs it
   exposure_s: 0.01         # exposure time used for motion blur (s)

@@ -232,6 +232,8 @@ class Renderer:
         the view nearly projective, so the border pixels decide full coverage.
         """
         h, w = A.shape
+        if not self.scene.has_plate:
+            return None, False
         step = 8
         rows_i = np.r_[0:h:step, h - 1]
         cols_i = np.r_[0:w:step, w - 1]

@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from wheelarm.geometry import invert, make_pose, rot_y, rot_z
+
+if TYPE_CHECKING:
+    from wheelarm_sim.door import Door
 
 PLATE_THICKNESS_M = 0.003  # the plate stands this far proud of the wall
 CAP_HEIGHT_M = 0.0035  # a released button cap stands this far proud of the plate
@@ -39,6 +43,8 @@ class Scene:
     style: str
     plate_thickness_m: float = PLATE_THICKNESS_M
     cap_height_m: float = CAP_HEIGHT_M
+    finish: str = "classic"  # the panel's make: classic, stainless, brass, black or photo
+    door: Door | None = None  # a door drawn on the wall (the door scene has no plate)
     base_to_wall: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
@@ -58,9 +64,17 @@ class Scene:
     def to_base(self, p_wall: np.ndarray) -> np.ndarray:
         return np.asarray(self.wall_pose[:3, :3] @ p_wall + self.wall_pose[:3, 3])
 
+    @property
+    def has_plate(self) -> bool:
+        return self.plate_size_m[0] > 0 and self.plate_size_m[1] > 0
+
     def inside_plate(self, u: float, v: float) -> bool:
         half_w, half_h = 0.5 * self.plate_size_m[0], 0.5 * self.plate_size_m[1]
-        return abs(u) <= half_w and abs(v) <= half_h
+        return self.has_plate and abs(u) <= half_w and abs(v) <= half_h
+
+    def wall_surface(self, u: float, v: float) -> str:
+        """What the finger touches at (u, v) off the plate: ``wall``, or a door's part."""
+        return "wall" if self.door is None else self.door.surface_at(u, v)
 
     def plate_corners_wall(self) -> np.ndarray:
         """(4, 3) plate surface corners in wall coordinates: top-left, top-right, bottom-right,
@@ -125,7 +139,7 @@ def _layout(
     return (width, height), buttons
 
 
-def _wall_pose(
+def wall_pose(
     camera_home: np.ndarray,
     distance_m: float,
     yaw_rad: float,
@@ -165,14 +179,14 @@ def build_scene(
         yaw = float(np.deg2rad(rng.uniform(-8.0, 8.0)))
         pitch = float(np.deg2rad(rng.uniform(-5.0, 5.0)))
         offset = (float(rng.uniform(-0.04, 0.04)), float(rng.uniform(-0.03, 0.03)))
-        pose = _wall_pose(camera_home, distance, yaw, pitch, offset)
+        pose = wall_pose(camera_home, distance, yaw, pitch, offset)
         scene = Scene(pose, plate, buttons, style)
-        if _fits_in_view(scene, camera_home, fx_px, width_px, height_px):
+        if fits_in_view(scene, camera_home, fx_px, width_px, height_px):
             return scene
     raise RuntimeError("could not lay out a panel that fits the home view")
 
 
-def _fits_in_view(
+def fits_in_view(
     scene: Scene, camera_home: np.ndarray, fx_px: float, width_px: int, height_px: int
 ) -> bool:
     corners_base = np.array([scene.to_base(c) for c in scene.plate_corners_wall()])
@@ -192,7 +206,7 @@ def _fits_in_view(
 def test_pattern_scene(camera_home: np.ndarray, rng: np.random.Generator) -> Scene:
     """A fixed, head-on layout for geometry tests; only the distance varies with the seed."""
     distance = float(rng.uniform(0.36, 0.44))
-    pose = _wall_pose(camera_home, distance, np.deg2rad(4.0), np.deg2rad(-3.0), (0.03, 0.0))
+    pose = wall_pose(camera_home, distance, np.deg2rad(4.0), np.deg2rad(-3.0), (0.03, 0.0))
     buttons = [
         Button(i, str(i + 1), (u, v), 0.012, 0.003)
         for i, (u, v) in enumerate([(-0.025, 0.04), (0.025, 0.04), (-0.025, -0.02), (0.025, -0.02)])

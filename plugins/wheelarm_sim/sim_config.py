@@ -64,8 +64,9 @@ class SimConfig(SimSection):
         description="joint positions at start (rad)",
     )
     physics_dt_s: float = Field(0.002, gt=0, le=0.01, description="physics substep (s)")
-    scene: Literal["elevator", "test_pattern"] = Field(
-        "elevator", description="elevator panel, or a flat high-contrast pattern for tests"
+    scene: Literal["elevator", "test_pattern", "door"] = Field(
+        "elevator",
+        description="elevator panel, a flat high-contrast pattern for tests, or a door to knock on",
     )
     motion_blur: bool = Field(False, description="blur frames by the camera motion")
     render_finger: bool = Field(

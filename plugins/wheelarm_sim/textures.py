@@ -50,7 +50,7 @@ def pyramid(image: np.ndarray) -> list[np.ndarray]:
     return levels
 
 
-def _fractal_noise(
+def fractal_noise(
     rng: np.random.Generator, shape: tuple[int, int], scales_amps: list[tuple[int, float]]
 ) -> np.ndarray:
     """Sum of smooth noise octaves: each ``(scale_texels, amplitude)`` is upsampled normal noise."""
@@ -107,7 +107,7 @@ def wall_texture(rng: np.random.Generator, scene: Scene) -> Texture:
     palette = [(225, 232, 236), (200, 215, 225), (205, 205, 200), (200, 222, 210), (180, 200, 215)]
     base = palette[int(rng.integers(len(palette)))]
     # One luminance layer for plaster grain, tile shades and grout; colour comes last.
-    lum = _fractal_noise(rng, (h_px, w_px), [(2, 2.5), (8, 2.0), (40, 3.0), (200, 5.0)])
+    lum = fractal_noise(rng, (h_px, w_px), [(2, 2.5), (8, 2.0), (40, 3.0), (200, 5.0)])
     lum += 2.0 * rng.standard_normal((h_px, w_px), dtype=np.float32)
     gain = _tiles(rng, lum, tex) if rng.random() < 0.4 else None
     img8 = np.empty((h_px, w_px, 3), np.uint8)
@@ -118,8 +118,13 @@ def wall_texture(rng: np.random.Generator, scene: Scene) -> Texture:
             channel *= gain
         np.clip(channel, 0, 255, out=channel)
         img8[:, :, c] = channel
-    _scuffs(rng, img8, tex, scene)
-    _sign(rng, img8, tex, scene)
+    if scene.door is not None:
+        from wheelarm_sim.door import draw_door  # the door module builds on this one
+
+        draw_door(rng, img8, tex, scene.door)
+    else:
+        _scuffs(rng, img8, tex, scene)
+        _sign(rng, img8, tex, scene)
     tex.levels = pyramid(img8)
     return tex
 
@@ -249,6 +254,9 @@ def panel_texture(rng: np.random.Generator, scene: Scene) -> tuple[Texture, np.n
     origin = (-0.5 * pw - PANEL_MARGIN_M, 0.5 * ph + PANEL_MARGIN_M)
     tex = Texture([], origin, PANEL_RES_M)
     mask = np.zeros((h_px, w_px), np.uint8)
+    if not scene.has_plate:
+        tex.levels = [np.zeros((h_px, w_px, 3), np.uint8)]
+        return tex, mask
     if scene.style == "test_pattern":
         img = np.full((h_px, w_px, 3), 40, np.uint8)
         for b in scene.buttons:
@@ -264,7 +272,7 @@ def panel_texture(rng: np.random.Generator, scene: Scene) -> tuple[Texture, np.n
     streaks = cv2.GaussianBlur(brushed, (0, 0), sigmaX=30.0, sigmaY=0.7)
     fine = cv2.GaussianBlur(brushed, (0, 0), sigmaX=4.0, sigmaY=0.5)
     metal = grey + 9.0 * streaks / (streaks.std() + 1e-6) + 3.0 * fine / (fine.std() + 1e-6)
-    metal += _fractal_noise(rng, (h_px, w_px), [(150, 4.0), (600, 6.0)])
+    metal += fractal_noise(rng, (h_px, w_px), [(150, 4.0), (600, 6.0)])
     img = np.clip(metal[:, :, None] + tint[None, None, :], 0, 255).astype(np.uint8)
     _plate_edges(img, tex, scene)
     _screws(rng, img, tex, scene)

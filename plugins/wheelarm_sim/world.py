@@ -17,6 +17,7 @@ from wheelarm.geometry import transform_points
 from wheelarm.kinematics import ArmModel
 from wheelarm_sim.arm import ServoArm, perturbed_model
 from wheelarm_sim.contact import ContactModel, Touch
+from wheelarm_sim.door import door_scene
 from wheelarm_sim.faults import FaultBoard
 from wheelarm_sim.finger_view import finger_overlay
 from wheelarm_sim.render import Lens, Renderer, max_ray_r2, motion_blur, project
@@ -91,6 +92,8 @@ class SimWorld:
         size = (self.lens.width, self.lens.height)
         if sim.scene == "test_pattern":
             self.scene: Scene = test_pattern_scene(home_camera, self._rng(_SCENE))
+        elif sim.scene == "door":
+            self.scene = door_scene(self._rng(_SCENE), home_camera)
         else:
             self.scene = build_scene(self._rng(_SCENE), home_camera, self.lens.K[0, 0], size)
         self._renderer: Renderer | None = None
@@ -548,7 +551,7 @@ class SimWorld:
     def button_centers_base(self) -> np.ndarray:
         return np.array(
             [self.scene.to_base(self.scene.button_center_wall(b)) for b in self.scene.buttons]
-        )
+        ).reshape(-1, 3)
 
     def truth(self) -> dict[str, Any]:
         """Ground truth as served by ``/api/sim/truth`` (JSON-serialisable)."""
@@ -559,6 +562,7 @@ class SimWorld:
             centers = self.button_centers_base()
             pixels = self.project(centers, frame_pose)
             log = self.contact.log
+            now_s = self._t(self._n)
             return {
                 "time_s": self.now(),
                 "camera_pose_base": camera.tolist(),
@@ -575,7 +579,8 @@ class SimWorld:
                     }
                     for i, b in enumerate(self.scene.buttons)
                 ],
-                "presses": [p.as_dict() for p in log.presses],
+                "presses": [p.as_dict(now_s) for p in log.presses],
+                "contacts": [c.as_dict(now_s) for c in log.contacts],
                 "max_force_n": log.max_force_n,
                 "max_depth_m": log.max_depth_m,
                 "cpu_s": self._cpu_s,
@@ -591,7 +596,21 @@ class SimWorld:
                     ],
                 },
                 "faults": self.faults.snapshot(self.now()),
+                "door": self._door_truth(),
             }
+
+    def _door_truth(self) -> dict[str, Any] | None:
+        door = self.scene.door
+        if door is None:
+            return None
+        u, v = door.handle_uv_m
+        return {
+            "leaf_corners_base_m": [
+                self.scene.to_base(c).tolist() for c in door.leaf_corners_wall()
+            ],
+            "handle_base_m": self.scene.to_base(np.array([u, v, 0.0])).tolist(),
+            "frame_width_m": door.frame_width_m,
+        }
 
 
 def _as_list(pixel: tuple[float, float] | None) -> list[float] | None:

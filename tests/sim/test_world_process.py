@@ -81,7 +81,9 @@ def test_the_drivers_run_the_arm_and_camera_of_a_world_process(
             await arm.read_state()
         with pytest.raises(ValueError, match="duration_s"):
             world.inject_fault("host_stall")  # the world's own error crosses the socket
-        assert world.truth()["faults"], "the truth comes from the same world"
+        truth = world.truth()
+        assert truth["faults"], "the truth comes from the same world"
+        assert truth["contacts"] == [], "the contact log crosses the socket too"
         with pytest.raises(ValueError, match="serves no call"):
             world.call("__init__")
         world.close()
