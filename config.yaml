@@ -171,6 +171,7 @@ sim:
   start_joints_rad: [0.0, 1.755, -2.41, 0.655, 0.0]  # arm pose at start, encoder angles (rad)
   physics_dt_s: 0.002      # physics substep; servo, contact and presses integrate at this step (s)
   scene: elevator          # elevator (textured panel on a wall), test_pattern (flat, high contrast), or door (a wooden door with frame and handle, no buttons: for knocking)
+  panel: classic           # elevator panels: classic (4-12 distinct buttons; the benchmarks' seeds), dense (grids of 20-50 look-alike buttons, stainless, brass or black, with glare), or any (the seed picks, half of them dense; the classic ones unchanged)
   motion_blur: false       # blur each frame along the camera motion during the exposure
   render_finger: false     # draw the finger (dark rod, white marker ball on the tip) into the image, as the real camera sees it; `wheelarm calibrate finger` needs it
   exposure_s: 0.01         # exposure time used for motion blur (s)

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from wheelarm_sim.glare import add_glare
 from wheelarm_sim.scene import Scene
 from wheelarm_sim.textures import Texture
 
@@ -287,6 +288,8 @@ class Renderer:
         image = cv2.remap(
             self.panel.levels[level], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
+        if scene.glare is not None:
+            add_glare(image, scene.glare, a, b, (cu, cv_, cn), scene.plate_thickness_m)
         return image, plate_mx, plate_my, level
 
     def _composite_panel(

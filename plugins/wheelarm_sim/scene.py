@@ -11,6 +11,7 @@ from wheelarm.geometry import invert, make_pose, rot_y, rot_z
 
 if TYPE_CHECKING:
     from wheelarm_sim.door import Door
+    from wheelarm_sim.glare import Glare
 
 PLATE_THICKNESS_M = 0.003  # the plate stands this far proud of the wall
 CAP_HEIGHT_M = 0.0035  # a released button cap stands this far proud of the plate
@@ -44,6 +45,7 @@ class Scene:
     plate_thickness_m: float = PLATE_THICKNESS_M
     cap_height_m: float = CAP_HEIGHT_M
     finish: str = "classic"  # the panel's make: classic, stainless, brass, black or photo
+    glare: Glare | None = None  # a ceiling light mirrored in the plate, if it shines
     door: Door | None = None  # a door drawn on the wall (the door scene has no plate)
     base_to_wall: np.ndarray = field(init=False)
 

@@ -68,6 +68,11 @@ class SimConfig(SimSection):
         "elevator",
         description="elevator panel, a flat high-contrast pattern for tests, or a door to knock on",
     )
+    panel: Literal["classic", "dense", "any"] = Field(
+        "classic",
+        description="elevator panels: classic (4-12 distinct buttons), dense (grids of 20-50 "
+        "look-alike buttons, stainless, brass or black, with glare), or either by the seed",
+    )
     motion_blur: bool = Field(False, description="blur frames by the camera motion")
     render_finger: bool = Field(
         False, description="draw the finger tip marker and rod into the camera image"

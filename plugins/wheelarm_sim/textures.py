@@ -266,25 +266,36 @@ def panel_texture(rng: np.random.Generator, scene: Scene) -> tuple[Texture, np.n
             _circle(mask, (float(x), float(y)), r_px, (b.id + 1,))
         tex.levels = pyramid(img)
         return tex, mask
-    grey = float(rng.uniform(150, 195))
+    cap_bgr: tuple[int, int, int] | None = None
+    if scene.finish == "classic":
+        img = brushed_metal(rng, (h_px, w_px), float(rng.uniform(150, 195)))
+    else:
+        from wheelarm_sim.dense_panel import finish_plate  # that module builds on this one
+
+        img, cap_bgr = finish_plate(rng, (h_px, w_px), scene.finish)
+    _plate_edges(img, tex, scene)
+    _screws(rng, img, tex, scene)
+    _plaque(rng, img, tex, scene)
+    dark_caps = rng.random() < 0.4 if cap_bgr is None else scene.finish == "black"
+    lit = rng.random() < 0.5
+    for b in scene.buttons:
+        _button(rng, img, mask, tex, b, dark_caps, lit, cap_bgr)
+        _braille(img, tex, b)
+    _smudges(rng, img, tex, scene)
+    tex.levels = pyramid(img)
+    return tex, mask
+
+
+def brushed_metal(rng: np.random.Generator, shape: tuple[int, int], grey: float) -> np.ndarray:
+    """Brushed metal: streaks along u over a slow mottle, a slight tint; BGR uint8."""
+    h_px, w_px = shape
     tint = rng.normal(0.0, 4.0, 3)
     brushed = rng.normal(0.0, 1.0, (h_px, w_px)).astype(np.float32)
     streaks = cv2.GaussianBlur(brushed, (0, 0), sigmaX=30.0, sigmaY=0.7)
     fine = cv2.GaussianBlur(brushed, (0, 0), sigmaX=4.0, sigmaY=0.5)
     metal = grey + 9.0 * streaks / (streaks.std() + 1e-6) + 3.0 * fine / (fine.std() + 1e-6)
     metal += fractal_noise(rng, (h_px, w_px), [(150, 4.0), (600, 6.0)])
-    img = np.clip(metal[:, :, None] + tint[None, None, :], 0, 255).astype(np.uint8)
-    _plate_edges(img, tex, scene)
-    _screws(rng, img, tex, scene)
-    _plaque(rng, img, tex, scene)
-    dark_caps = rng.random() < 0.4
-    lit = rng.random() < 0.5
-    for b in scene.buttons:
-        _button(rng, img, mask, tex, b, dark_caps, lit)
-        _braille(img, tex, b)
-    _smudges(rng, img, tex, scene)
-    tex.levels = pyramid(img)
-    return tex, mask
+    return np.clip(metal[:, :, None] + tint[None, None, :], 0, 255).astype(np.uint8)
 
 
 def _plate_edges(img: np.ndarray, tex: Texture, scene: Scene) -> None:
@@ -391,6 +402,7 @@ def _button(
     b: Button,
     dark_caps: bool,
     lit: bool,
+    cap_bgr: tuple[int, int, int] | None = None,
 ) -> None:
     x, y = tex.texel(*b.center_uv_m)
     c = (float(x), float(y))
@@ -411,7 +423,7 @@ def _button(
         cv2.LINE_AA,
         _SHIFT,
     )
-    cap = np.array([45, 45, 48] if dark_caps else [200, 202, 205], float)
+    cap = np.array(cap_bgr or ([45, 45, 48] if dark_caps else [200, 202, 205]), float)
     steps = 8
     for k in range(steps):
         frac = 1.0 - k / steps

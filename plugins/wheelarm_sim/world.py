@@ -17,6 +17,7 @@ from wheelarm.geometry import transform_points
 from wheelarm.kinematics import ArmModel
 from wheelarm_sim.arm import ServoArm, perturbed_model
 from wheelarm_sim.contact import ContactModel, Touch
+from wheelarm_sim.dense_panel import dense_scene
 from wheelarm_sim.door import door_scene
 from wheelarm_sim.faults import FaultBoard
 from wheelarm_sim.finger_view import finger_overlay
@@ -36,9 +37,10 @@ ArmFeedback = tuple[float | None, bool, tuple[np.ndarray, np.ndarray, bool, floa
 
 # Independent random streams, keyed (seed, stream, index) so that nothing one sensor draws can
 # shift what another one sees.
-_ARM, _LENS, _SCENE, _WALL, _PANEL, _NOISE_BANK = range(6)
+_ARM, _LENS, _SCENE, _WALL, _PANEL, _NOISE_BANK, _PANEL_KIND = range(7)
 _FRAME_NOISE, _FRAME_DROP, _SONAR, _FSR = range(10, 14)
 
+DENSE_SHARE = 0.5  # the fraction of seeds that draw a dense panel with sim.panel: any
 OUTLIER_FAULT_RATE = 0.3  # outlier fraction while the sonar_outliers fault is active
 DROP_FAULT_RATE = 0.5  # frame drop fraction while the camera_drop fault is active
 POSE_HISTORY = 64  # frames and pings whose pose is kept for a late renderer or reader
@@ -94,6 +96,8 @@ class SimWorld:
             self.scene: Scene = test_pattern_scene(home_camera, self._rng(_SCENE))
         elif sim.scene == "door":
             self.scene = door_scene(self._rng(_SCENE), home_camera)
+        elif self._dense_panel():
+            self.scene = dense_scene(self._rng(_SCENE), home_camera, self.lens.K[0, 0], size)
         else:
             self.scene = build_scene(self._rng(_SCENE), home_camera, self.lens.K[0, 0], size)
         self._renderer: Renderer | None = None
@@ -143,6 +147,13 @@ class SimWorld:
         if not isinstance(world, SimWorld):
             raise TypeError(f"context.shared[{SHARED_KEY!r}] is not a SimWorld")
         return world
+
+    def _dense_panel(self) -> bool:
+        """``sim.panel``: dense, classic, or either by the seed (its own stream, so that the
+        seeds that draw a classic panel get exactly the panel ``classic`` gives them)."""
+        if self.sim.panel == "any":
+            return bool(self._rng(_PANEL_KIND).random() < DENSE_SHARE)
+        return self.sim.panel == "dense"
 
     def _rng(self, stream: int, index: int = 0) -> np.random.Generator:
         return np.random.default_rng(
