@@ -76,10 +76,12 @@ SENSOR_PAST_SURFACE_M = 0.001
 SLOW_BEFORE_SURFACE_M = 0.002  # the stroke goes on at task.push_speed_mps from here on (m)
 SENSOR_SILENT = "the finger sensor did not respond: check the sensor and its cable"
 # During the stroke the sonar's own surface (median of at least this many readings) bounds the
-# search too: no touch this far past it ends the stroke. The margin is narrow because the sonar
-# may hear the plate behind a proud cap, which puts its surface deeper than the button's.
+# search too: the stroke ends this far past it (docs/design.md, "The dead-sensor bound"). The
+# margin is narrow because the sonar may hear the plate behind a proud cap, which puts its
+# surface deeper than the button's.
 STROKE_SONAR_READINGS = 5
 STROKE_SONAR_SEARCH_M = 0.001
+SONAR_END_TOLERANCE_M = 0.0002  # a stroke this close to the sonar's end reached it (m)
 # PBVS near its goal but never inside the fine thresholds (target jitter, a stiff joint): held
 # this close this long, the finger is in front of the button; the press follows the button
 # sideways anyway.
@@ -254,6 +256,8 @@ class PressTask:
         self._peak_force_n = 0.0
         self._surface_error_m: float | None = None
         self._lost_since_s: float | None = None
+        # The sonar's surface of the button and where it ended the search (m of stroke).
+        self._sonar_search: tuple[float, float] | None = None
 
     # control from outside ------------------------------------------------------------------
 
@@ -426,6 +430,7 @@ class PressTask:
         """Until the press force is reached; aborts when the stroke ends without it."""
         frozen = FrozenReading()
         sonar = StrokeSonar(STROKE_SONAR_READINGS)
+        self._sonar_search = None
         sonar_seen_s = self.io.clock.now() - SONAR_MAX_AGE_S
         done_since_s: float | None = None
         while True:
@@ -447,7 +452,7 @@ class PressTask:
                     status.stamp_s if moved_s is None else moved_s, status.travelled_m
                 )
                 sonar_seen_s = self._place_sonar(sonar, sonar_seen_s)
-                self._check_past_sonar_surface(sonar, status.travelled_m)
+                self._end_search_by_sonar(sonar)
             if status.touched_at_m is not None and self._surface_error_m is None:
                 self._surface_error_m = status.touched_at_m - self.cfg.standoff_m
             if status.guard_triggered:
@@ -478,22 +483,19 @@ class PressTask:
             seen_s = stamp_s
         return seen_s
 
-    def _check_past_sonar_surface(self, sonar: StrokeSonar, travelled_m: float) -> None:
-        """A silent finger sensor well past where the sonar puts the panel has failed.
+    def _end_search_by_sonar(self, sonar: StrokeSonar) -> None:
+        """End the search a margin past where the sonar puts the panel, if that is nearer.
 
         The vision's surface can be some millimetres off; the sonar's is not tied to it. The
-        search stops at the nearer of the two, so a dead sensor costs no more travel than that.
+        search ends at the nearer of the two, so a dead sensor costs no more travel than that;
+        a touch found late at either end still extends the stroke into a press.
         """
         surface_m = sonar.surface_m()
-        if surface_m is None or travelled_m < surface_m + STROKE_SONAR_SEARCH_M:
+        if surface_m is None:
             return
-        self.io.control.hold()
-        log.warning(
-            "no touch %.1f mm past the sonar's surface (%d readings)",
-            1000 * (travelled_m - surface_m),
-            sonar.readings,
-        )
-        raise TaskAbort(SENSOR_SILENT)
+        end_m = surface_m + STROKE_SONAR_SEARCH_M
+        self.io.control.end_search_at(end_m)
+        self._sonar_search = (surface_m, end_m)
 
     async def _no_touch_reason(self, reach_m: float) -> str:
         """Why the stroke found nothing: the sensor, when the sonar puts the finger at the panel.
@@ -501,6 +503,16 @@ class PressTask:
         The sonar reads the panel directly; a few readings taken after the stroke stopped tell
         whether the finger must be touching it although the sensor says nothing.
         """
+        status = self._control_status()
+        travelled_m = None if status is None else status.travelled_m
+        search = self._sonar_search
+        if search is not None and travelled_m is not None:
+            surface_m, end_m = search
+            if travelled_m >= end_m - SONAR_END_TOLERANCE_M:
+                log.warning(
+                    "no touch %.1f mm past the sonar's surface", 1000 * (travelled_m - surface_m)
+                )
+                return SENSOR_SILENT
         stopped_s = self.io.clock.now()
         gap_m: float | None = None
         while self.io.clock.now() - stopped_s < SENSOR_CHECK_S:

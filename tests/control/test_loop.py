@@ -348,6 +348,40 @@ async def test_a_touch_sets_the_end_of_the_guarded_move(
         assert along == pytest.approx(touched_at + after_touch_m, abs=3e-4)
 
 
+async def test_a_shortened_search_ends_nearer_and_a_touch_there_still_extends_it(
+    config: Config, model: ArmModel
+) -> None:
+    """The sonar's second opinion only brings the search's end nearer; a touch found at the
+    new end (sensed late) still gets the press travel, so it is a press, not an abort."""
+    async with running(config, model) as rig:
+        start = model.forward(rig.arm.q, "finger")
+        axis = start[:3, 2]
+        touched = False
+        rig.loop.guarded_move(
+            speed_mps=0.02, distance_m=0.03, touched=lambda: touched, after_touch_m=0.004
+        )
+        await rig.clock.advance(0.2)
+        rig.loop.end_search_at(0.05)  # never further than the move was asked to go
+        rig.loop.end_search_at(0.005)
+        rig.loop.end_search_at(0.01)  # the sonar's surface firms up along the stroke
+        await rig.clock.advance(1.5)
+        assert rig.statuses[-1].move_done and rig.statuses[-1].touched_at_m is None
+        along = (model.forward(rig.arm.q, "finger")[:3, 3] - start[:3, 3]) @ axis
+        assert along == pytest.approx(0.01, abs=3e-4)
+        rig.loop.end_search_at(0.02)
+        await rig.clock.advance(0.5)
+        assert (model.forward(rig.arm.q, "finger")[:3, 3] - start[:3, 3]) @ axis == pytest.approx(
+            along, abs=1e-4
+        ), "a search that ended stays ended"
+        touched = True
+        await rig.clock.advance(1.0)
+        assert rig.statuses[-1].touched_at_m == pytest.approx(0.01, abs=3e-4)
+        rig.loop.end_search_at(0.0)  # after the touch the push is the press's
+        await rig.clock.advance(1.0)
+        along = (model.forward(rig.arm.q, "finger")[:3, 3] - start[:3, 3]) @ axis
+        assert along == pytest.approx(0.014, abs=3e-4)
+
+
 def sideways_m(offset: np.ndarray, axis: np.ndarray) -> float:
     """How far ``offset`` reaches off the line along ``axis``."""
     return float(np.linalg.norm(offset - (offset @ axis) * axis))

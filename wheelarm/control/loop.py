@@ -242,6 +242,7 @@ class ControlLoop:
         self._touched: Callable[[], bool] | None = None
         self._after_touch_m = 0.0
         self._touched_at_m: float | None = None
+        self._search_end_m = math.inf  # where the guarded move was asked to end its search (m)
         self._follow_target = False
         self._pushes = False
         self._after_touch_speed_mps: float | None = None
@@ -391,6 +392,21 @@ class ControlLoop:
         self._clear_sources()
         self._guarded_request = request
         self._mode = "guarded"
+
+    def end_search_at(self, distance_m: float) -> None:
+        """End the running guarded move's search ``distance_m`` from its start, or where it was
+        asked to end if that is nearer.
+
+        Before the first touch only: a second opinion on where the surface is (the sonar's,
+        which firms up along the stroke) may shorten the search, never lengthen it; a touch
+        still extends the move by its ``after_touch_m``, so one sensed late at the new end is a
+        press. A move that has ended stays ended.
+        """
+        if self._mode != "guarded" or self._guarded_request is not None or self._guarded is None:
+            return
+        if self._touched_at_m is not None or not math.isfinite(distance_m):
+            return
+        self._guarded.distance_m = min(self._search_end_m, max(0.0, distance_m))
 
     # the stages ----------------------------------------------------------------------------
 
@@ -689,6 +705,7 @@ class ControlLoop:
             self._touched = req.touched
             self._after_touch_m = req.after_touch_m
             self._touched_at_m = None
+            self._search_end_m = req.distance_m
             self._follow_target = req.follow_target
             self._pushes = req.pushes
             self._after_touch_speed_mps = req.after_touch_speed_mps
