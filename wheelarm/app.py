@@ -535,12 +535,18 @@ class App:
         }
 
     def _task_status(self) -> dict[str, Any] | None:
-        """The running task's action, and how far a knock has got (null while none runs)."""
+        """The running task's action, how far a knock has got and whether the computer is too
+        busy for the usual pace (null while none runs)."""
         task = self.task
         if task is None:
             return None
         knocked = task.knocked if isinstance(task, KnockTask) else 0
-        return {**self.task_action.as_dict(), "label": self.task_action.label(), "knocked": knocked}
+        return {
+            **self.task_action.as_dict(),
+            "label": self.task_action.label(),
+            "knocked": knocked,
+            "busy": task.busy,
+        }
 
     def _vision_status(self) -> dict[str, Any]:
         if not self._started:

@@ -34,6 +34,7 @@ from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
 from wheelarm.range_window import RangeWindow
 from wheelarm.reach import solve_press_pose
+from wheelarm.stage_budget import BUSY_SHARE, StageBudget, pace_share
 from wheelarm.stroke_sonar import StrokeSonar
 from wheelarm.topics import Topic
 from wheelarm.vision.pipeline import VisionPipeline
@@ -55,8 +56,8 @@ MAP_RESETS = 2  # ... and the mapping starts a new map at most this often
 # nothing then relocalises there (a day's 38th press failed every time after).
 LOST_MAP_RESET_S = 1.0
 SONAR_SILENT_S = 5.0  # mapping without a single usable sonar reading this long gives up (s)
-APPROACH_TIMEOUT_S = 25.0  # of time the approach was not held back by a slow vision (s)
-PACED_MAX_S = 90.0  # ... and of wall time at most (s)
+APPROACH_TIMEOUT_S = 25.0  # of time at the usual pace, not held back by a slow vision (s)
+PACED_MAX_S = 90.0  # ... and of wall time at most: as long as a user waits (s)
 RETRACT_TIMEOUT_S = 15.0
 FROZEN_CAMERA_S = 0.5  # no new frame for this long: the camera is not delivering
 STUCK_WINDOW = 20  # contact readings (0.4 s at 50 Hz) all bit-identical: the sensor is stuck
@@ -256,6 +257,7 @@ class PressTask:
         self._peak_force_n = 0.0
         self._surface_error_m: float | None = None
         self._lost_since_s: float | None = None
+        self.busy = False  # the computer runs this stage well below its usual pace
         # The sonar's surface of the button and where it ended the search (m of stroke).
         self._sonar_search: tuple[float, float] | None = None
 
@@ -346,6 +348,7 @@ class PressTask:
             # many views as a fast one (within a bound of wall time).
             frames = poses.version - first_pose
             elapsed_s = self.io.clock.now() - started_s
+            self.busy = self._mapping_busy()
             if frames > MAPPING_FRAMES or elapsed_s > MAPPING_MAX_S:
                 raise TaskAbort(self._mapping_failure(frames, elapsed_s))
             if elapsed_s > SONAR_SILENT_S and self._sonar_silent():
@@ -366,30 +369,62 @@ class PressTask:
                 await self.io.clock.sleep(2 * POLL_S)
             await self.io.clock.sleep(POLL_S)
         self.io.control.hold()
+        self.busy = False
         self._check_reach()
 
     async def _approaching(self) -> None:
         self._enter("approaching")
         self.io.control.approach(self.cfg.standoff_m)
-        started_s = self.io.clock.now()
-        deadline = started_s + APPROACH_TIMEOUT_S
+        budget = StageBudget(APPROACH_TIMEOUT_S, PACED_MAX_S, self.io.clock.now())
         settle = SettleTimer()
         while True:
-            before_s = self.io.clock.now()
             await self.io.clock.sleep(POLL_S)
             self._check_common(allow_lost=False)
             status = self._control_status()
-            if status is not None and status.motion in ("slow_vision", "waiting_for_vision"):
-                # Time the vision held the arm back does not count against the approach.
-                deadline = min(deadline + self.io.clock.now() - before_s, started_s + PACED_MAX_S)
+            now_s = self.io.clock.now()
+            waited = status is not None and status.motion in ("slow_vision", "waiting_for_vision")
+            # Time the vision held the arm back does not count against the approach, and on a
+            # busy computer a second counts only the share of the usual pace it ran at.
+            budget.tick(now_s, 0.0 if waited else self._pace_share(status))
+            self.busy = budget.busy
             if status is not None and status.mode == "pbvs":
-                settled = settle.update(
-                    self.io.clock.now(), status.distance_m, status.axis_error_rad
-                )
+                settled = settle.update(now_s, status.distance_m, status.axis_error_rad)
                 if status.converged or settled:
+                    self.busy = False
                     return
-            if self.io.clock.now() > deadline:
-                raise TaskAbort("could not get the finger in front of the button in time")
+            if budget.expired(now_s):
+                raise TaskAbort(self._approach_timeout_reason(budget, now_s))
+
+    def _mapping_busy(self) -> bool:
+        """The mapping's views come slowly because the computer is busy."""
+        fps = self.io.vision.pose_rate.fps(self.io.clock.now())
+        status = self._control_status()
+        share = self._pace_share(status) if status is not None else 1.0
+        return (fps is not None and fps < SLOW_VISION_FPS) or share < BUSY_SHARE
+
+    def _pace_share(self, status: ControlStatus | None) -> float:
+        """The share of the usual pace the vision and the control loop run at now."""
+        rate_hz = None if status is None else status.rate_hz
+        return pace_share(
+            self.io.vision.target_rate.fps(self.io.clock.now()),
+            rate_hz if rate_hz is not None and math.isfinite(rate_hz) else None,
+            self.io.config.control.rate_hz,
+        )
+
+    def _approach_timeout_reason(self, budget: StageBudget, now_s: float) -> str:
+        """Which limit the approach ran out of, and what to do about it."""
+        elapsed_s = budget.elapsed_s(now_s)
+        if elapsed_s > budget.max_s:
+            return (
+                f"could not get the finger in front of the button within {elapsed_s:.0f} s "
+                "(the approach ran out of time; the computer was busy): close other programs "
+                "or the video on other phones, and try again"
+            )
+        return (
+            f"could not get the finger in front of the button within {elapsed_s:.0f} s "
+            "(the approach ran out of time): move the arm so that the button is straight "
+            "ahead, 20–50 cm away, and try again"
+        )
 
     async def _pressing(self) -> None:
         self._enter("pressing")
