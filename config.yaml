@@ -170,11 +170,15 @@ sim:
   sonar_max_incidence_deg: 35.0  # no echo when the beam edge nearest the wall normal is more oblique (deg)
   start_joints_rad: [0.0, 1.755, -2.41, 0.655, 0.0]  # arm pose at start, encoder angles (rad)
   physics_dt_s: 0.002      # physics substep; servo, contact and presses integrate at this step (s)
-  scene: elevator          # elevator (textured panel on a wall), test_pattern (flat, high contrast), or door (a wooden door with frame and handle, no buttons: for knocking)
+  scene: elevator          # elevator (textured panel on a wall), test_pattern (flat, high contrast), door (a wooden door with frame and handle, no buttons: for knocking), or photo (a photo of a real panel: sim.photo)
   panel: classic           # elevator panels: classic (4-12 distinct buttons; the benchmarks' seeds), dense (grids of 20-50 look-alike buttons, stainless, brass or black, with glare), or any (the seed picks, half of them dense; the classic ones unchanged)
   motion_blur: false       # blur each frame along the camera motion during the exposure
   render_finger: false     # draw the finger (dark rod, white marker ball on the tip) into the image, as the real camera sees it; `wheelarm calibrate finger` needs it
   exposure_s: 0.01         # exposure time used for motion blur (s)
+  photo:                   # scene photo: a photo of a real panel on the wall, its annotated buttons pressable
+    image: null            # JPEG or PNG of the panel, cropped to it (path from the working directory)
+    buttons: null          # button boxes in photo pixels: Pascal VOC XML (.xml), or JSON (.json) [{"label": "3", "box": [xmin, ymin, xmax, ymax]}]; ids in the file's order
+    button_diameter_m: 0.025  # the photo is scaled so that its buttons are this wide on average (m)
   errors:                  # how far the true arm and camera differ from the nominal model
     link_length_m: 0.002   # std of DH a and d errors (m)
     joint_offset_rad: 0.01 # std of encoder zero errors (rad)

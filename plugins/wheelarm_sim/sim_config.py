@@ -35,6 +35,26 @@ class SimErrorsConfig(Section):
     sonar_mount_rad: float = Field(0.005, ge=0, description="std of sonar mount rotation")
 
 
+class SimPhotoConfig(Section):
+    """A photo of a real panel for ``scene: photo``; each annotated button is pressable."""
+
+    image: str | None = Field(None, description="JPEG or PNG of the panel")
+    buttons: str | None = Field(
+        None, description="button boxes: Pascal VOC XML, or a JSON list of {label, box}"
+    )
+    button_diameter_m: float = Field(
+        0.025, gt=0.005, le=0.1, description="the photo is scaled so its buttons are this wide"
+    )
+
+    @model_validator(mode="after")
+    def _readable(self) -> SimPhotoConfig:
+        if self.image is not None and self.buttons is not None:
+            from wheelarm_sim.photo import read_photo  # cv2 only when a photo is named
+
+            read_photo(self.image, self.buttons)
+        return self
+
+
 class SimConfig(SimSection):
     """The simulated world behind the ``sim`` drivers."""
 
@@ -64,9 +84,10 @@ class SimConfig(SimSection):
         description="joint positions at start (rad)",
     )
     physics_dt_s: float = Field(0.002, gt=0, le=0.01, description="physics substep (s)")
-    scene: Literal["elevator", "test_pattern", "door"] = Field(
+    scene: Literal["elevator", "test_pattern", "door", "photo"] = Field(
         "elevator",
-        description="elevator panel, a flat high-contrast pattern for tests, or a door to knock on",
+        description="elevator panel, a flat high-contrast pattern for tests, a door to knock on, "
+        "or a photo of a real panel (sim.photo)",
     )
     panel: Literal["classic", "dense", "any"] = Field(
         "classic",
@@ -83,6 +104,7 @@ class SimConfig(SimSection):
         description="Unix socket of a world process (``python -m wheelarm_sim.world_server``) the "
         "sim drivers use instead of a world of their own; needs clock realtime",
     )
+    photo: SimPhotoConfig = SimPhotoConfig()
     errors: SimErrorsConfig = SimErrorsConfig()
     faults: SimFaultConfig = SimFaultConfig()
 
@@ -90,6 +112,8 @@ class SimConfig(SimSection):
     def _contact_hysteresis(self) -> SimConfig:
         if self.fsr_contact_off_n >= self.fsr_contact_on_n:
             raise ValueError("fsr_contact_off_n must be below fsr_contact_on_n (hysteresis)")
+        if self.scene == "photo" and (self.photo.image is None or self.photo.buttons is None):
+            raise ValueError("scene photo needs photo.image and photo.buttons")
         if self.world is not None and self.clock != "realtime":
             raise ValueError("a world process runs on the wall clock: world needs clock realtime")
         return self

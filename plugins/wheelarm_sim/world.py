@@ -21,6 +21,7 @@ from wheelarm_sim.dense_panel import dense_scene
 from wheelarm_sim.door import door_scene
 from wheelarm_sim.faults import FaultBoard
 from wheelarm_sim.finger_view import finger_overlay
+from wheelarm_sim.photo import PhotoPanel, photo_panel, photo_scene, photo_texture, read_photo
 from wheelarm_sim.render import Lens, Renderer, max_ray_r2, motion_blur, project
 from wheelarm_sim.sample_poses import SamplePoses, sample_index_at
 from wheelarm_sim.scene import Scene, build_scene, test_pattern_scene
@@ -92,10 +93,17 @@ class SimWorld:
         self.lens = self._true_lens(self._rng(_LENS))
         home_camera = self.true_model.forward(self.servo.link, "camera")
         size = (self.lens.width, self.lens.height)
+        self._photo: PhotoPanel | None = None
         if sim.scene == "test_pattern":
             self.scene: Scene = test_pattern_scene(home_camera, self._rng(_SCENE))
         elif sim.scene == "door":
             self.scene = door_scene(self._rng(_SCENE), home_camera)
+        elif sim.scene == "photo" and sim.photo.image and sim.photo.buttons:
+            photo = read_photo(sim.photo.image, sim.photo.buttons)
+            self._photo = photo_panel(photo, sim.photo.button_diameter_m)
+            self.scene = photo_scene(
+                self._photo, self._rng(_SCENE), home_camera, self.lens.K[0, 0], size
+            )
         elif self._dense_panel():
             self.scene = dense_scene(self._rng(_SCENE), home_camera, self.lens.K[0, 0], size)
         else:
@@ -360,7 +368,10 @@ class SimWorld:
         if self._renderer is None:
             # Built outside the lock: it takes a few hundred ms and the loop may need the lock.
             wall = wall_texture(self._rng(_WALL), self.scene)
-            panel, cap_mask = panel_texture(self._rng(_PANEL), self.scene)
+            if self._photo is not None:
+                panel, cap_mask = photo_texture(self._photo)
+            else:
+                panel, cap_mask = panel_texture(self._rng(_PANEL), self.scene)
             noise = 0.0 if self.sim.scene == "test_pattern" else self.sim.image_noise
             renderer = Renderer(
                 self.lens, self.scene, wall, panel, cap_mask, noise, self._rng(_NOISE_BANK)
