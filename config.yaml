@@ -175,6 +175,7 @@ sim:
   motion_blur: false       # blur each frame along the camera motion during the exposure
   render_finger: false     # draw the finger (dark rod, white marker ball on the tip) into the image, as the real camera sees it; `wheelarm calibrate finger` needs it
   exposure_s: 0.01         # exposure time used for motion blur (s)
+  calibrate_finger: true   # `wheelarm run` measures the simulated finger at start, as `wheelarm calibrate finger` does a real one (about a second); false: the configured mount, as on an arm never calibrated
   photo:                   # scene photo: a photo of a real panel on the wall, its annotated buttons pressable
     image: null            # JPEG or PNG of the panel, cropped to it (path from the working directory)
     buttons: null          # button boxes in photo pixels: Pascal VOC XML (.xml), or JSON (.json) [{"label": "3", "box": [xmin, ymin, xmax, ymax]}]; ids in the file's order

@@ -228,6 +228,7 @@ async def _serve(config: Config, host: str, port: int) -> int:
     from aiohttp import web
 
     from wheelarm.app import App
+    from wheelarm.extensions import load_extensions
     from wheelarm.priority import raise_control_path, worker_pool
     from wheelarm.web.access_log import AccessLogger, redact_logs
     from wheelarm.web.server import create_web_app
@@ -243,6 +244,8 @@ async def _serve(config: Config, host: str, port: int) -> int:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
+    for extension in load_extensions():
+        config = await extension.prepare(config)
     app = App(config)
     redact_logs(app.token)
     web_app = create_web_app(app)

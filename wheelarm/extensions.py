@@ -75,6 +75,11 @@ class Extension:
         """Routes the web server adds for this plugin (behind the same pairing token)."""
         return ()
 
+    async def prepare(self, config: Config) -> Config:
+        """The config ``wheelarm run`` starts the app with, once this plugin has set itself up
+        (the simulator measures its finger, as ``wheelarm calibrate finger`` does an arm's)."""
+        return config
+
 
 class Simulator(Extension, ABC):
     """A simulator plugin: the world its drivers share, as the benchmarks set it up."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -10,7 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from wheelarm.clock import Clock, wait_for
+from wheelarm.clock import Clock, LockstepClock, wait_for
 from wheelarm.command_clock import command_clock
 from wheelarm.config import CameraModelConfig, Config
 from wheelarm.config_file import check_writable, save_updates
@@ -198,6 +199,22 @@ async def calibrate_configured(
     finally:
         await arm.stop()
         await camera.stop()
+
+
+async def calibrate_lockstep(
+    config: Config, clock: LockstepClock, shared: dict[str, object], step_s: float
+) -> tuple[Config, FingerCalibration]:
+    """``wheelarm calibrate finger`` on the lockstep world drivers find in ``shared``, moving
+    its clock in steps of ``step_s``; ``config`` with the measured finger mount."""
+    job = asyncio.ensure_future(calibrate_configured(config, clock, shared))
+    while not job.done():
+        await clock.advance(step_s)
+    calib = job.result()
+    out = config.model_copy(deep=True)
+    mount = out.robot.mounts.finger
+    xyz = tuple(float(v) for v in calib.mount_xyz_m)
+    out.robot.mounts.finger = mount.model_copy(update={"xyz": xyz})
+    return out, calib
 
 
 def finger_updates(calib: FingerCalibration) -> dict[tuple[str | int, ...], object]:

@@ -86,6 +86,11 @@ class SimExtension(Simulator):
 
         return list(routes)
 
+    async def prepare(self, config: Config) -> Config:
+        from wheelarm_sim.self_calibration import calibrated_config, needs_calibration
+
+        return await calibrated_config(config) if needs_calibration(config) else config
+
     def new_world(self, config: Config, clock: Clock) -> SimulatedWorld:
         from wheelarm_sim.world import SimWorld
 

@@ -99,6 +99,11 @@ class SimConfig(SimSection):
         False, description="draw the finger tip marker and rod into the camera image"
     )
     exposure_s: float = Field(0.01, gt=0, le=0.1, description="exposure time for motion blur")
+    calibrate_finger: bool = Field(
+        True,
+        description="wheelarm run measures the simulated finger at start as `wheelarm calibrate "
+        "finger` does (false: the configured mount, as on an arm never calibrated)",
+    )
     world: str | None = Field(
         None,
         description="Unix socket of a world process (``python -m wheelarm_sim.world_server``) the "

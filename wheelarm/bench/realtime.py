@@ -191,6 +191,8 @@ def served_app(
                             f"sim.world={address}",
                             f"web.token={TOKEN}",
                             f"robot.mounts.finger.xyz={finger}",
+                            # The trial has measured its finger (or chose not to) already.
+                            "sim.calibrate_finger=false",
                         ]
                     ),
                 ],

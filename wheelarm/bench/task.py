@@ -308,21 +308,14 @@ async def _calibrate_finger(
     config: Config, clock: LockstepClock, world: SimulatedWorld
 ) -> tuple[Config, list[float]]:
     """``wheelarm calibrate finger`` on the trial's world; the config with the measured mount."""
-    from wheelarm.finger_calibration import calibrate_configured
+    from wheelarm.finger_calibration import calibrate_lockstep
 
     shared: dict[str, Any] = {}
     load_simulator().attach(shared, world)
-    job = asyncio.ensure_future(calibrate_configured(config, clock, shared))
-    while not job.done():
-        await clock.advance(STEP_S)
-    calib = job.result()
+    out, calib = await calibrate_lockstep(config, clock, shared, STEP_S)
     # The vision masks no finger yet, and a button just above it would share its template
     # with the finger: the trial itself runs without the finger in the image.
     world.set_finger_visible(False)
-    out = config.model_copy(deep=True)
-    mount = out.robot.mounts.finger
-    xyz = tuple(float(v) for v in calib.mount_xyz_m)
-    out.robot.mounts.finger = mount.model_copy(update={"xyz": xyz})
     return out, [round(1000.0 * float(v), 2) for v in calib.correction_m]
 
 
