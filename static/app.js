@@ -22,6 +22,13 @@ const PREVIEW_WAIT_MS = 2000; // no answer by then: offer the raw tap point (a l
 const POWER_WAIT_MS = 4000;
 const STATUS_STALE_MS = 2000;
 const ENDED_STATES = new Set(["done", "aborted", "stopped"]);
+// What each action button asks the arm to do (docs/design.md §8.3): the names on the buttons.
+const ACTION_FIELDS = {
+  press: { action: "press" },
+  hold: { action: "hold", hold_s: 4 },
+  knock: { action: "knock", knocks: 3 },
+};
+const ALL_ACTIONS = ["press", "hold", "knock"];
 
 const $ = (id) => document.getElementById(id);
 
@@ -47,6 +54,8 @@ class Gui {
     this.controller = null; // null: not told yet
     this.preview = null; // {phase: "asking"|"shown"|"starting", x, y, tap, seq, snapped, answered}
     this.previewTimer = null;
+    this.actionTimer = null; // while scanning: offers a choice's actions one after another
+    this.actionOffer = null; // the confirm card's button on offer to the switch
     this.powerWanted = null;
     this.powerTimer = null;
     this.jogTimer = null;
@@ -147,7 +156,8 @@ class Gui {
         // A slow answer still moves the marker while the choice is open, if it is for this tap.
         if (this.previewAnswers(msg)) {
           clearTimeout(this.previewTimer);
-          this.showPreview(msg.x, msg.y, Boolean(msg.snapped), true, msg.button?.radius_px);
+          const actions = Array.isArray(msg.actions) ? msg.actions : ALL_ACTIONS;
+          this.showPreview(msg.x, msg.y, Boolean(msg.snapped), true, msg.button?.radius_px, actions);
         } else if (this.quietAnswers > 0) {
           this.quietAnswers -= 1;
         }
@@ -258,7 +268,9 @@ class Gui {
       }
     });
     $("power").addEventListener("click", () => this.togglePower());
-    $("confirm").addEventListener("click", () => this.confirm());
+    for (const button of this.actionButtons()) {
+      button.addEventListener("click", () => this.confirm(button.dataset.action));
+    }
     $("cancel").addEventListener("click", () => this.cancel());
     $("takeover").addEventListener("click", () => this.conn.send({ type: "takeover" }));
     $("zoom").addEventListener("click", () => this.stepZoom());
@@ -317,10 +329,15 @@ class Gui {
     this.render();
   }
 
-  confirm() {
+  /** The confirm card's action buttons, in their order on the card. */
+  actionButtons() {
+    return [$("confirm"), $("confirm-hold"), $("confirm-knock")];
+  }
+
+  confirm(kind = "press") {
     const p = this.preview;
-    if (!p || p.phase !== "shown" || !this.mayControl()) return;
-    const body = { x: p.x, y: p.y, frame_seq: p.seq, snap_radius_px: p.reachPx };
+    if (!p || p.phase !== "shown" || !this.mayControl() || !p.actions.includes(kind)) return;
+    const body = { x: p.x, y: p.y, frame_seq: p.seq, snap_radius_px: p.reachPx, ...ACTION_FIELDS[kind] };
     if (!this.command({ type: "target", ...body, confirm: true }, "/api/target", body)) return;
     this.preview = { ...p, phase: "starting" };
     this.render();
@@ -405,7 +422,9 @@ class Gui {
   scanSwitch() {
     const p = this.preview;
     if (p?.phase === "shown") {
-      this.confirm();
+      const offered = this.actionOffer;
+      if (offered === $("cancel")) this.cancel();
+      else this.confirm(offered?.dataset.action ?? p.actions[0]);
       return;
     }
     const button = this.scanning.current;
@@ -472,10 +491,14 @@ class Gui {
       reachPx,
       snapped: false,
       answered: false,
+      actions: ALL_ACTIONS, // what the tap allows: a bare surface only a knock
       frame: source.frame, // the picture the user chose in, for the close-up
     };
     this.view.setMarker({ x, y, kind: "pending" });
-    this.conn.send({ type: "target", x, y, frame_seq: seq, confirm: false, snap_radius_px: reachPx });
+    // Asked as a knock, which needs no button: the answer says whether one is there (every
+    // action) or only a bare surface (a knock), where a press would be refused.
+    const ask = { x, y, frame_seq: seq, confirm: false, snap_radius_px: reachPx, action: "knock" };
+    this.conn.send({ type: "target", ...ask });
     clearTimeout(this.previewTimer);
     this.previewTimer = setTimeout(() => {
       if (this.preview?.phase === "asking") this.showPreview(x, y, false, false);
@@ -491,17 +514,53 @@ class Gui {
     return Math.abs(msg.tap[0] - p.tap[0]) < 0.05 && Math.abs(msg.tap[1] - p.tap[1]) < 0.05;
   }
 
-  showPreview(x, y, snapped, answered, radiusPx = BUTTON_RADIUS_PX) {
+  showPreview(x, y, snapped, answered, radiusPx = BUTTON_RADIUS_PX, actions = ALL_ACTIONS) {
     if (!this.preview) return;
-    this.preview = { ...this.preview, phase: "shown", x, y, snapped, answered };
+    this.preview = { ...this.preview, phase: "shown", x, y, snapped, answered, actions };
     this.view.setMarker({ x, y, kind: "preview" });
     // The close-up goes to the bottom corner away from the ring, so it hides neither.
     const left = this.view.onCanvas(x, y)[0] > this.view.canvas.width / 2;
     this.closeUp.show(this.preview.frame, x, y, radiusPx, left);
     this.render();
+    this.offerActions();
+  }
+
+  /**
+   * While scanning, the choice's actions and Cancel are offered in turn, each for the dwell
+   * (ringed, and said); the switch takes the one on offer. The focus stays on the switch.
+   */
+  offerActions() {
+    clearInterval(this.actionTimer);
+    this.actionTimer = null;
+    this.setActionOffer(null);
+    if (!this.scanning.active || this.preview?.phase !== "shown") return;
+    let index = 0;
+    this.setActionOffer(this.offerable()[0] ?? null);
+    this.actionTimer = setInterval(() => {
+      const list = this.offerable();
+      if (!this.scanning.active || this.preview?.phase !== "shown" || list.length === 0) {
+        this.offerActions();
+        return;
+      }
+      index = (index + 1) % list.length;
+      this.setActionOffer(list[index]);
+    }, this.scanning.dwellS * 1000);
+  }
+
+  /** The buttons a scan offers on the confirm card: the shown actions, then Cancel. */
+  offerable() {
+    return [...this.actionButtons(), $("cancel")].filter((b) => !b.hidden && !b.disabled);
+  }
+
+  setActionOffer(button) {
+    for (const b of [...this.actionButtons(), $("cancel")]) b.classList.toggle("offered", b === button);
+    this.actionOffer = button;
   }
 
   clearPreview() {
+    clearInterval(this.actionTimer);
+    this.actionTimer = null;
+    this.setActionOffer(null);
     clearTimeout(this.previewTimer);
     this.preview = null;
     this.view.setMarker(null);
@@ -718,9 +777,10 @@ class Gui {
     $("jog").hidden = viewOnly || running || Boolean(p) || scanning;
     $("scan-card").hidden = viewOnly || running || Boolean(p) || !scanning;
     $("scan").setAttribute("aria-pressed", String(scanning));
-    const confirm = $("confirm");
-    confirm.hidden = running;
-    confirm.disabled = !(p && p.phase === "shown");
+    for (const button of this.actionButtons()) {
+      button.hidden = running || (p?.phase === "shown" && !p.actions.includes(button.dataset.action));
+      button.disabled = !(p && p.phase === "shown");
+    }
     const title = $("task-title");
     title.hidden = running; // the status line above already says what is happening
     if (running) {
@@ -731,12 +791,18 @@ class Gui {
       setText(title, "Starting…");
     } else if (p?.snapped) {
       setText(title, "Press this button?");
+    } else if (p?.phase === "shown" && !p.actions.includes("press")) {
+      setText(title, "Knock here? (no button there)");
     } else if (p) {
       setText(title, p.answered ? "Press here? (no button found)" : "Press here? (still looking…)");
     }
-    setText($("cancel-text"), running ? "Cancel press" : "Cancel");
-    const order = ["mapping", "approaching", "pressing", "retracting"];
+    const knocking = running && s?.task?.action === "knock";
+    setText($("cancel-text"), running ? (knocking ? "Cancel knock" : "Cancel press") : "Cancel");
+    const order = ["mapping", "approaching", knocking ? "knocking" : "pressing", "retracting"];
     const at = order.indexOf(s?.state === "selecting" ? "mapping" : s?.state);
+    const pressStep = document.querySelector("#task-steps li[data-step=pressing], #task-steps li[data-step=knocking]");
+    pressStep.dataset.step = knocking ? "knocking" : "pressing";
+    setText(pressStep, knocking ? "Knock" : "Press");
     for (const li of document.querySelectorAll("#task-steps li")) {
       const i = order.indexOf(li.dataset.step);
       li.className = !running ? "" : i < at ? "done" : i === at ? "current" : "";

@@ -1,6 +1,13 @@
 // Status in plain words: what the arm is doing, how far the target is, how sure the vision is.
 
-export const TASK_STATES = new Set(["selecting", "mapping", "approaching", "pressing", "retracting"]);
+export const TASK_STATES = new Set([
+  "selecting",
+  "mapping",
+  "approaching",
+  "pressing",
+  "knocking",
+  "retracting",
+]);
 
 // "Tap a button" alone could mean a button on this screen: the words say which one.
 export const READY_WORDS = "Ready: tap a button in the picture.";
@@ -12,6 +19,7 @@ const STATE_WORDS = {
   mapping: "Measuring the wall…",
   approaching: "Moving to the button…",
   pressing: "Pressing the button…",
+  knocking: "Knocking…",
   retracting: "Moving the arm back…",
   done: "Done.",
   aborted: "Gave up on the press.",
@@ -53,9 +61,15 @@ export function headline(status) {
   const last = status.last_task;
   if ((status.state === "done" || status.state === "aborted") && last) {
     const took = typeof last.duration_s === "number" ? ` in ${last.duration_s.toFixed(0)} s` : "";
-    if (status.state === "done") text = `Done: button pressed${took}.`;
-    else text = `Gave up on the press${last.reason ? `: ${last.reason}` : ""}.`;
+    if (status.state === "done") text = `Done: ${doneWords(last)}${took}.`;
+    else text = `Gave up on the ${taskNoun(last)}${last.reason ? `: ${last.reason}` : ""}.`;
   }
+  const task = status.task;
+  if (status.state === "approaching" && task?.action === "knock") text = "Moving to the spot…";
+  if (status.state === "pressing" && task?.action === "hold") {
+    text = `Holding the button pressed (${task.hold_s} s)…`;
+  }
+  if (status.state === "knocking" && task) text = `Knocking: ${task.knocked} of ${task.knocks}…`;
   if (status.state === "fault" && status.fault) text = `Problem: ${status.fault}. The arm is halted.`;
   if (status.state === "mapping") text = mappingWords(status);
   // A press that waits for (or is slowed by) the vision is not simply "moving".
@@ -72,6 +86,17 @@ export function headline(status) {
   if (status.state === "jogging" && motion) text = `${motion}.`;
   if (saysPowerOff(status)) text = "The arm is off: tap “Arm” to switch it on.";
   return text;
+}
+
+/** What an ended task did, in the words of its action: "knocked 3×", "held the button 4 s". */
+function doneWords(last) {
+  if (last.action === "knock") return `knocked ${last.knocked}×`;
+  if (last.action === "hold") return `held the button ${last.hold_s} s`;
+  return "button pressed";
+}
+
+function taskNoun(last) {
+  return last.action === "knock" ? "knock" : last.action === "hold" ? "hold" : "press";
 }
 
 /** Mapping waits for the distance sensor's readings before it trusts the map's size. */

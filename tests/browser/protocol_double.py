@@ -298,7 +298,7 @@ class ProtocolDouble:
                 await self._send(ws, {"type": "target_started", "x": msg["x"], "y": msg["y"]})
                 return
             x, y = float(msg["x"]), float(msg["y"])
-            answer = self._preview(x, y, msg.get("snap_radius_px"))
+            answer = self._preview(x, y, msg.get("snap_radius_px"), msg.get("action", "press"))
             answer.update(type="target_preview", frame_seq=msg.get("frame_seq"), tap=[x, y])
             if "error" in answer:
                 answer = {"type": "error", "message": answer["error"], "command": "target"}
@@ -307,9 +307,10 @@ class ProtocolDouble:
             else:
                 await self._send(ws, answer)
 
-    def _preview(self, x: float, y: float, reach_px: float | None) -> dict[str, Any]:
+    def _preview(self, x: float, y: float, reach_px: float | None, action: str) -> dict[str, Any]:
         """As the server: the nearest button within the tap's reach, else a refusal (when the
-        client sent a reach) or the bare tap (when it did not)."""
+        client sent a reach for a press) or the bare tap (when it did not, or asked a knock,
+        which then is all the tap allows)."""
         s = self.s
         if s.snap_radius_px <= 0:
             return {"x": x, "y": y, "snapped": False}
@@ -328,7 +329,10 @@ class ProtocolDouble:
                 "snapped": True,
                 "button": button,
                 "snap_radius_px": reach,
+                "actions": ["press", "hold", "knock"],
             }
+        if reach_px is not None and action == "knock":
+            return {"x": x, "y": y, "snapped": False, "button": None, "actions": ["knock"]}
         if reach_px is not None:
             return {"error": NO_BUTTON}
         return {"x": x, "y": y, "snapped": False, "snap_radius_px": reach}

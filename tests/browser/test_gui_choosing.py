@@ -1,11 +1,10 @@
 """Issue 18: choosing a button with a hand that shakes: a tap near a button chooses it, a tap on
-the bare wall is refused with a hint, at any zoom; the zoom itself; the close-up to confirm."""
+the bare wall offers only a knock (issue 26), at any zoom; the zoom itself; the close-up."""
 
 from __future__ import annotations
 
 import pytest
 from gui_helpers import Phone
-from protocol_double import NO_BUTTON
 
 pytestmark = pytest.mark.browser
 
@@ -37,7 +36,7 @@ def tap_beside(phone: Phone, u: float, v: float, dx_css: float) -> None:
 
 
 def check_near_and_far(phone: Phone, button: tuple[float, float]) -> None:
-    """A tap 25 CSS px off ``button`` chooses it; one on the bare wall is refused."""
+    """A tap 25 CSS px off ``button`` chooses it; one on the bare wall offers only a knock."""
     sent_before = len(phone.sent_of("target"))
     tap_beside(phone, *button, -MISS_CSS_PX)
     phone.page.wait_for_selector("[data-testid=confirm]:not([disabled])")
@@ -46,12 +45,13 @@ def check_near_and_far(phone: Phone, button: tuple[float, float]) -> None:
     reach_css = asked["snap_radius_px"] / phone.image_px_per_css_px()
     assert reach_css == pytest.approx(32.0, abs=0.5), "the reach is the same on screen at any zoom"
     phone.page.touchscreen.tap(*phone.video_point(*WALL_PX, 640, 480))
-    phone.page.wait_for_function(
-        "t => document.querySelector('[data-testid=notice]').textContent === t", arg=NO_BUTTON
-    )
-    assert phone.attr("video", "data-marker") == ""  # no marker on the bare wall
+    phone.page.wait_for_selector("[data-testid=confirm-knock]:not([disabled])")
+    assert phone.attr("video", "data-marker") == f"preview {WALL_PX[0]:g} {WALL_PX[1]:g}"
     assert phone.page.is_hidden("[data-testid=confirm]")
-    assert phone.page.is_visible("[data-testid=joystick-translate]")
+    assert phone.page.is_hidden("[data-testid=confirm-hold]")
+    assert phone.page.inner_text("#task-title") == "Knock here? (no button there)"
+    phone.page.click("[data-testid=cancel]")
+    phone.page.wait_for_selector("[data-testid=joystick-translate]", state="visible")
 
 
 def gesture(phone: Phone, steps: list[tuple[str, int, float, float]] | list[Step]) -> None:
@@ -68,7 +68,7 @@ def closeup_centre_rgb(phone: Phone) -> list[int]:
     )
 
 
-def test_near_a_button_chooses_it_a_bare_wall_is_refused_at_1x_and_2x(phone: Phone) -> None:
+def test_near_a_button_chooses_it_a_bare_wall_offers_a_knock_at_1x_and_2x(phone: Phone) -> None:
     check_near_and_far(phone, BUTTON_PX)
     phone.page.touchscreen.tap(*phone.center("zoom"))
     phone.wait_attr("video", "data-zoom", "2 160 120")  # around the picture's centre

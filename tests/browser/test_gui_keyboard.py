@@ -70,12 +70,44 @@ def test_the_press_card_works_from_the_keyboard(phone: Phone, double: ProtocolDo
     # Tab goes on from where the touch was, the picture: to the card right under it.
     assert tab_to(phone, "confirm") == ["confirm"]
     assert focus_ring_problem(phone.page) == ""
-    phone.page.keyboard.press("Tab")
-    assert focused(phone) == "cancel"
-    phone.page.keyboard.press("Shift+Tab")
+    # Then the other actions (issue 26), each a stop of its own, then Cancel.
+    assert tab_to(phone, "cancel") == ["confirm-hold", "confirm-knock", "cancel"]
+    for _ in range(3):
+        phone.page.keyboard.press("Shift+Tab")
     phone.page.keyboard.press("Enter")
     wait_commands(double, "target", phone, 2)
     assert double.commands_of("target")[-1]["confirm"] is True
+    assert double.commands_of("target")[-1]["action"] == "press"
+
+
+@pytest.mark.parametrize(
+    ("testid", "key", "fields"),
+    [
+        ("confirm-hold", "Space", {"action": "hold", "hold_s": 4}),
+        ("confirm-knock", "Enter", {"action": "knock", "knocks": 3}),
+    ],
+)
+def test_hold_and_knock_are_chosen_from_the_keyboard(
+    phone: Phone, double: ProtocolDouble, testid: str, key: str, fields: dict[str, object]
+) -> None:
+    phone.page.touchscreen.tap(*phone.video_point(320, 240, 640, 480))
+    phone.page.wait_for_selector(f"[data-testid={testid}]:not([disabled])")
+    labels = [
+        phone.page.inner_text(f"[data-testid={t}]") for t in ("confirm-hold", "confirm-knock")
+    ]
+    assert labels == ["Hold 4 s", "Knock 3×"]
+    tab_to(phone, testid)
+    assert focus_ring_problem(phone.page) == ""
+    box = phone.page.locator(f"[data-testid={testid}]").bounding_box()
+    assert box["height"] >= 44 and box["width"] >= 44, box
+    size = phone.page.eval_on_selector(
+        f"[data-testid={testid}]", "el => parseFloat(getComputedStyle(el).fontSize)"
+    )
+    assert size >= 16
+    phone.page.keyboard.press(key)
+    wait_commands(double, "target", phone, 2)
+    sent = double.commands_of("target")[-1]
+    assert sent["confirm"] is True and {k: sent[k] for k in fields} == fields
 
 
 @pytest.mark.parametrize(
