@@ -13,6 +13,7 @@ from typing import Any
 
 import yaml
 
+from wheelarm.durable_write import create_durably, replace_durably
 from wheelarm.errors import WheelarmError
 
 YamlPath = tuple[str | int, ...]
@@ -148,51 +149,26 @@ def _backup_path(path: Path) -> Path:
     raise ConfigWriteError(f"too many backups of {path.name} in one second")
 
 
-def _write_new(path: Path, data: bytes, mode: int, owner: tuple[int, int] | None) -> None:
-    """Create ``path`` (never overwriting), with ``mode`` and ``owner``, its bytes on disk."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
-    try:
-        os.fchmod(fd, mode)  # the umask may have narrowed it
-        if owner is not None:
-            with contextlib.suppress(PermissionError):  # only root may give a file away
-                os.fchown(fd, *owner)
-        os.write(fd, data)
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _fsync_folder(folder: Path) -> None:
-    fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def replace_file(path: Path, text: str) -> Path:
     """Replace ``path``'s content atomically, keeping its mode and owner; return the backup.
 
-    The backup is written first; the new text goes to a temporary file that is fsynced, renamed
-    over ``path``, and the folder is fsynced so the rename survives a power cut.
+    The backup is made first, whole or not at all; then the new text replaces the file
+    (``wheelarm.durable_write``). On any failure the file is as it was, no new backup is left
+    and ConfigWriteError says why.
     """
-    folder = path.resolve().parent
+    backup: Path | None = None
     try:
         info = path.stat()
-        mode = info.st_mode & 0o7777
+        candidate = _backup_path(path)
         owner = (info.st_uid, info.st_gid)
-        backup = _backup_path(path)
-        _write_new(backup, path.read_bytes(), mode, owner)
-        tmp = folder / f".{path.name}.{os.getpid()}.tmp"
-        try:
-            _write_new(tmp, text.encode("utf-8"), mode, owner)
-            os.replace(tmp, path.resolve())
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-            raise
-        _fsync_folder(folder)
+        create_durably(candidate, path.read_bytes(), info.st_mode & 0o7777, owner)
+        backup = candidate
+        replace_durably(path, text.encode("utf-8"))
     except OSError as exc:
+        if backup is not None:
+            # The file is unchanged, so its fresh copy only clutters the folder.
+            with contextlib.suppress(OSError):
+                backup.unlink()
         raise ConfigWriteError(f"could not rewrite {path}: {exc.strerror or exc}") from None
     return backup
 
