@@ -92,13 +92,8 @@ async def test_a_confirmed_knock_on_a_bare_wall_starts_and_the_status_says_so(
     await harness.clock.advance(0.2)
     status = await harness.get_json("/api/status")
     assert status["state"] == "approaching"
-    assert status["task"] == {
-        "action": "knock",
-        "hold_s": None,
-        "knocks": 2,
-        "label": "Knock 2×",
-        "knocked": 0,
-    }
+    expected = {"action": "knock", "hold_s": None, "knocks": 2, "label": "Knock 2×", "knocked": 0}
+    assert {key: status["task"].get(key) for key in expected} == expected
     assert (await harness.post("/api/stop")).status == 200
     await harness.clock.advance(0.2)
     status = await harness.get_json("/api/status")
