@@ -19,6 +19,7 @@ from pydantic import (
     model_validator,
 )
 
+from wheelarm.config_yaml import line_map, parse_document, read_text
 from wheelarm.errors import ConfigError
 
 Vec3 = tuple[float, float, float]
@@ -345,33 +346,6 @@ class Config(Section):
         return robot
 
 
-class _LineLoader(yaml.SafeLoader):
-    """SafeLoader that remembers the line of every mapping key and sequence item."""
-
-
-def _line_map(text: str) -> dict[tuple[str | int, ...], int]:
-    """Map each path in the YAML document to its 1-based line."""
-    lines: dict[tuple[str | int, ...], int] = {}
-    root = yaml.compose(text, Loader=_LineLoader)
-
-    def walk(node: yaml.Node, path: tuple[str | int, ...]) -> None:
-        if isinstance(node, yaml.MappingNode):
-            for key, value in node.value:
-                sub = (*path, str(key.value))
-                lines[sub] = key.start_mark.line + 1
-                walk(value, sub)
-        elif isinstance(node, yaml.SequenceNode):
-            for i, item in enumerate(node.value):
-                sub = (*path, i)
-                lines[sub] = item.start_mark.line + 1
-                walk(item, sub)
-
-    if root is not None:
-        lines[()] = root.start_mark.line + 1
-        walk(root, ())
-    return lines
-
-
 def _set_path(data: dict[str, Any], dotted: str, value: Any) -> None:
     keys = dotted.split(".")
     node: Any = data
@@ -500,18 +474,8 @@ def load_config(path: str | Path, overrides: Sequence[str] | Iterable[str] = ())
     """Read, override and validate a config file; raise ConfigError listing every problem."""
     path = Path(path)
     source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError([f"{source}: cannot read config file ({exc.strerror})"]) from exc
-    try:
-        data = yaml.safe_load(text)
-        lines = _line_map(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = mark.line + 1 if mark is not None else 1
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise ConfigError([f"{source}:{line}: not valid YAML: {problem}"]) from exc
+    data, root = parse_document(read_text(path), source)
+    lines = line_map(root)
     if data is None:
         data = {}
     if not isinstance(data, dict):
