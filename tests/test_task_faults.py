@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 from typing import Any
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 
 from tests.task_harness import Sim, start_sim
 from wheelarm.errors import TargetRejectedError
-from wheelarm.task import STROKE_SONAR_SEARCH_M
+from wheelarm.task import ECHO_SURFACES, STROKE_SONAR_SEARCH_M
 from wheelarm.vision.target import TargetEstimate
 
 pytestmark = [pytest.mark.slow, pytest.mark.lockstep_pool]
@@ -76,6 +77,29 @@ async def test_servo_bus_timeout_halts_reports_and_recovers() -> None:
         await sim.close()
 
 
+class TaskLog(logging.Handler):
+    """The task's log lines, collected in the process the test runs in."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.lines: list[str] = []
+        logger = logging.getLogger("wheelarm.task")
+        logger.addHandler(self)
+        logger.setLevel(logging.INFO)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.lines.append(record.getMessage())
+
+    def close(self) -> None:
+        logging.getLogger("wheelarm.task").removeHandler(self)
+        super().close()
+
+    def heard(self) -> str:
+        said = [line for line in self.lines if line.startswith("at the press the sonar hears ")]
+        assert said, "the task did not say which surface the sonar hears"
+        return said[-1].removeprefix("at the press the sonar hears ")
+
+
 async def _stuck_at_zero_when_pressing(sim: Sim) -> dict[str, Any]:
     """Inject a finger sensor stuck at zero as the press starts; the truth after the abort."""
     await sim.touch()
@@ -94,12 +118,21 @@ async def _stuck_at_zero_when_pressing(sim: Sim) -> dict[str, Any]:
     return truth
 
 
-async def test_a_sensor_stuck_at_zero_is_caught_within_the_press_travel() -> None:
-    sim = await start_sim()
+@pytest.mark.parametrize(("panel", "surface"), [("classic", "plate"), ("dense", "cap")])
+async def test_a_sensor_stuck_at_zero_is_caught_within_the_press_travel(
+    panel: str, surface: str
+) -> None:
+    """Where the sonar hears the plate behind the caps (classic panels) its bound is narrow;
+    where it hears a neighbouring cap (dense grids) it is wider: both stop a dead sensor within
+    the press travel."""
+    log = TaskLog()
+    sim = await start_sim(f"sim.panel={panel}")
     try:
         truth = await _stuck_at_zero_when_pressing(sim)
+        assert log.heard() == ECHO_SURFACES[surface]
         assert 0.0 < truth["max_depth_m"] <= sim.app.config.task.press_travel_m
     finally:
+        log.close()
         await sim.close()
 
 

@@ -37,7 +37,9 @@ from wheelarm.reach import solve_press_pose
 from wheelarm.stage_budget import BUSY_SHARE, StageBudget, pace_share
 from wheelarm.stroke_sonar import StrokeSonar
 from wheelarm.topics import Topic
+from wheelarm.vision.echo_surface import echo_surface, sonar_spot_cam
 from wheelarm.vision.pipeline import VisionPipeline
+from wheelarm.vision.sift_tracker import to_gray
 from wheelarm.vision.target import TargetEstimate
 
 log = logging.getLogger(__name__)
@@ -77,11 +79,18 @@ SENSOR_PAST_SURFACE_M = 0.001
 SLOW_BEFORE_SURFACE_M = 0.002  # the stroke goes on at task.push_speed_mps from here on (m)
 SENSOR_SILENT = "the finger sensor did not respond: check the sensor and its cable"
 # During the stroke the sonar's own surface (median of at least this many readings) bounds the
-# search too: the stroke ends this far past it (docs/design.md, "The dead-sensor bound"). The
-# margin is narrow because the sonar may hear the plate behind a proud cap, which puts its
-# surface deeper than the button's.
+# search too: the stroke ends a margin past it (docs/design.md, "The dead-sensor bound"). The
+# margin is narrow where the sonar may hear the plate behind a proud cap, which puts its surface
+# deeper than the button's; where the picture shows the sonar's spot on a cap of the same make,
+# its surface is the button's and the margin covers the median's noise and the host's delays.
 STROKE_SONAR_READINGS = 5
 STROKE_SONAR_SEARCH_M = 0.001
+STROKE_SONAR_CAP_SEARCH_M = 0.0025
+ECHO_SURFACES = {
+    "cap": "a button's cap",
+    "plate": "the plate around the buttons",
+    "unknown": "a surface it cannot tell",
+}
 SONAR_END_TOLERANCE_M = 0.0002  # a stroke this close to the sonar's end reached it (m)
 # PBVS near its goal but never inside the fine thresholds (target jitter, a stiff joint): held
 # this close this long, the finger is in front of the button; the press follows the button
@@ -258,6 +267,7 @@ class PressTask:
         self._surface_error_m: float | None = None
         self._lost_since_s: float | None = None
         self.busy = False  # the computer runs this stage well below its usual pace
+        self._sonar_margin_m = STROKE_SONAR_SEARCH_M
         # The sonar's surface of the button and where it ended the search (m of stroke).
         self._sonar_search: tuple[float, float] | None = None
 
@@ -437,6 +447,7 @@ class PressTask:
             )
         self.io.control.hold()
         await self.io.clock.sleep(POLL_S)
+        self._sonar_margin_m = await self._sonar_search_margin_m()
         # With a dead sensor the search is all the travel past the surface there is: it ends
         # contact_search_m past where the vision puts the button. Both it and the push after
         # the first touch leave room for what the servos do on their own if the host stalls.
@@ -528,9 +539,25 @@ class PressTask:
         surface_m = sonar.surface_m()
         if surface_m is None:
             return
-        end_m = surface_m + STROKE_SONAR_SEARCH_M
+        end_m = surface_m + self._sonar_margin_m
         self.io.control.end_search_at(end_m)
         self._sonar_search = (surface_m, end_m)
+
+    async def _sonar_search_margin_m(self) -> float:
+        """How far past the sonar's surface the stroke may search: wide where the sonar hears a
+        cap as proud as the button's, narrow where it may hear the plate behind the caps."""
+        frame, target = self.io.frames.latest(), self.io.vision.target_cam.latest()
+        if frame is None or target is None:
+            return STROKE_SONAR_SEARCH_M
+        mounts = self.io.model.mounts
+        spot = sonar_spot_cam(
+            invert(mounts["camera"]) @ mounts["sonar"], target.position_cam_m, target.normal_cam
+        )
+        surface = await self.io.clock.run_blocking(
+            echo_surface, to_gray(frame.image), self.io.config.camera_model, spot
+        )
+        log.info("at the press the sonar hears %s", ECHO_SURFACES[surface])
+        return STROKE_SONAR_CAP_SEARCH_M if surface == "cap" else STROKE_SONAR_SEARCH_M
 
     async def _no_touch_reason(self, reach_m: float) -> str:
         """Why the stroke found nothing: the sensor, when the sonar puts the finger at the panel.
