@@ -12,6 +12,8 @@ export const TASK_STATES = new Set([
 // "Tap a button" alone could mean a button on this screen: the words say which one.
 export const READY_WORDS = "Ready: tap a button in the picture.";
 
+export const BUSY_WORDS = "The computer is busy: going slowly…";
+
 const STATE_WORDS = {
   idle: READY_WORDS,
   jogging: "Moving the camera.",
@@ -72,9 +74,12 @@ export function headline(status) {
   if (status.state === "knocking" && task) text = `Knocking: ${task.knocked} of ${task.knocks}…`;
   if (status.state === "fault" && status.fault) text = `Problem: ${status.fault}. The arm is halted.`;
   if (status.state === "mapping") text = mappingWords(status);
-  // A press that waits for (or is slowed by) the vision is not simply "moving".
+  // A press that waits for (or is slowed by) the vision is not simply "moving". A computer
+  // that runs the whole task slowly says so, and that steadier word wins over the per-cycle ones.
   const verdict = status.motion?.motion;
-  if (TASK_STATES.has(status.state) && verdict === "waiting_for_vision") {
+  if (TASK_STATES.has(status.state) && task?.busy) {
+    text = BUSY_WORDS;
+  } else if (TASK_STATES.has(status.state) && verdict === "waiting_for_vision") {
     text = "Waiting for the camera to catch up…";
   } else if (TASK_STATES.has(status.state) && verdict === "slow_vision") {
     text = `Vision is slow${visionRate(status)}: moving slowly…`;
@@ -139,7 +144,9 @@ export function details(status) {
   const motion = motionWords(status);
   const paced = ["slow_vision", "waiting_for_vision"].includes(status.motion?.motion);
   const inHeadline =
-    status.state === "jogging" || saysPowerOff(status) || (TASK_STATES.has(status.state) && paced);
+    status.state === "jogging" ||
+    saysPowerOff(status) ||
+    (TASK_STATES.has(status.state) && paced && !status.task?.busy);
   if (motion && !inHeadline) out.push(motion);
   const target = distanceM(status);
   if (target !== null) out.push(`Target ${cm(target)} away`);

@@ -39,3 +39,17 @@ def test_a_free_computer_is_not_busy() -> None:
     assert not budget.busy and not budget.expired(1.0)
     budget.tick(11.5, 1.0)
     assert budget.expired(11.5)
+
+
+def test_the_busy_word_does_not_flicker_at_the_line() -> None:
+    budget = StageBudget(limit_s=10.0, max_s=90.0, started_s=0.0)
+    budget.tick(1.0, 0.5)
+    assert budget.busy
+    budget.tick(2.0, 0.7)  # better, not yet the usual pace
+    assert budget.busy
+    budget.tick(3.0, 0.0)  # held back by the vision: no new verdict
+    assert budget.busy
+    budget.tick(4.0, 0.9)
+    assert not budget.busy
+    budget.tick(5.0, 0.7)
+    assert not budget.busy

@@ -5,8 +5,10 @@ from __future__ import annotations
 # The vision gives a fresh target this often on a Pi that is not busy (frames/s); slower
 # than that, a second of the approach counts only the share the vision managed.
 NOMINAL_TARGET_FPS = 5.0
-# A pace below this share of the usual is what the user is told about ("going slowly").
+# A pace below this share of the usual is what the user is told about ("going slowly"), until
+# it is back above the second: a pace that wavers at the line does not make the words flicker.
 BUSY_SHARE = 0.6
+NOT_BUSY_SHARE = 0.8
 MIN_SHARE = 0.05  # a stalled computer still uses up the limit, only slowly
 
 
@@ -43,7 +45,8 @@ class StageBudget:
         """Count the time since the last tick at ``share`` of its worth (0: not at all)."""
         self.paced_s += max(0.0, now_s - self._last_s) * min(1.0, max(0.0, share))
         self._last_s = now_s
-        self.busy = share < BUSY_SHARE
+        if share > 0:  # time the vision held the arm back says nothing about the pace
+            self.busy = share < (NOT_BUSY_SHARE if self.busy else BUSY_SHARE)
 
     def expired(self, now_s: float) -> bool:
         return self.paced_s > self.limit_s or now_s - self.started_s > self.max_s

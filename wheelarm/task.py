@@ -34,7 +34,7 @@ from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
 from wheelarm.range_window import RangeWindow
 from wheelarm.reach import solve_press_pose
-from wheelarm.stage_budget import BUSY_SHARE, StageBudget, pace_share
+from wheelarm.stage_budget import BUSY_SHARE, NOT_BUSY_SHARE, StageBudget, pace_share
 from wheelarm.stroke_sonar import StrokeSonar
 from wheelarm.topics import Topic
 from wheelarm.vision.echo_surface import echo_surface, sonar_spot_cam
@@ -406,11 +406,14 @@ class PressTask:
                 raise TaskAbort(self._approach_timeout_reason(budget, now_s))
 
     def _mapping_busy(self) -> bool:
-        """The mapping's views come slowly because the computer is busy."""
+        """The mapping's views come slowly because the computer is busy (once said, until the
+        pace is well back: the words do not flicker)."""
         fps = self.io.vision.pose_rate.fps(self.io.clock.now())
         status = self._control_status()
         share = self._pace_share(status) if status is not None else 1.0
-        return (fps is not None and fps < SLOW_VISION_FPS) or share < BUSY_SHARE
+        slack = NOT_BUSY_SHARE / BUSY_SHARE if self.busy else 1.0
+        slow_views = fps is not None and fps < SLOW_VISION_FPS * slack
+        return slow_views or share < (NOT_BUSY_SHARE if self.busy else BUSY_SHARE)
 
     def _pace_share(self, status: ControlStatus | None) -> float:
         """The share of the usual pace the vision and the control loop run at now."""

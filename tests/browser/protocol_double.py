@@ -38,6 +38,7 @@ class DoubleState:
     powered: bool = True
     fault: str | None = None
     last_task: dict[str, Any] | None = None
+    task: dict[str, Any] | None = None  # the running task's action and pace (null: none)
     range_status: str = "ok"
     camera_m: list[float] | None = None
     scale_samples: int = 9
@@ -176,6 +177,7 @@ class ProtocolDouble:
             "fault": s.fault,
             "motion": self._motion(),
             "vision": {"fps": s.vision_fps, "latency_s": None},
+            "task": s.task,
             "last_task": s.last_task,
             "frame_seq": s.seq,
             "controller_id": s.controller_id,

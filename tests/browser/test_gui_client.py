@@ -722,6 +722,14 @@ def test_the_status_says_when_the_arm_waits_instead_of_moving(
     assert _status_text(phone, "slow") == "Vision is slow (6 frames/s): moving slowly…"
     text = phone.page.inner_text("[data-testid=status]")
     assert "Moving to the button" not in text and text.count("Vision is slow") == 1
+    # A computer too busy for the usual pace says so, steadily; the vision's rate moves below.
+    double.s.task = {"action": "press", "label": "Press", "knocked": 0, "busy": True}
+    assert _status_text(phone, "busy") == "The computer is busy: going slowly…"
+    double.s.motion = "waiting_for_vision"
+    assert _status_text(phone, "busy") == "The computer is busy: going slowly…"
+    status = phone.page.locator("[data-testid=status]")
+    status.get_by_text("Waiting for the camera to catch up").wait_for(timeout=5000)
+    double.s.task = None
     double.s.motion = "ok"
     assert _status_text(phone, "Moving") == "Moving to the button…"
     # Mapping waits for the distance sensor: its trouble, or the scale it still measures.
