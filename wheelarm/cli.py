@@ -114,6 +114,18 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="task --realtime: a phone watches the video all along, as a user does",
     )
+    bench.add_argument(
+        "--load",
+        action="store_true",
+        help="task --realtime: each press beside 50 status pollers, 10 video watchers and a "
+        "spinning process per core",
+    )
+    bench.add_argument(
+        "--world-in-app",
+        action="store_true",
+        help="task --realtime: the app runs the simulated world itself, as a plain "
+        "`wheelarm run` does (the CPU budget then holds both)",
+    )
 
     cal = sub.add_parser(
         "calibrate", parents=[common], help="calibrate the camera, the joints or the finger"
@@ -225,13 +237,13 @@ class StartupError(WheelarmError):
 
 
 async def _serve(config: Config, host: str, port: int) -> int:
-    from aiohttp import web
 
     from wheelarm.app import App
     from wheelarm.extensions import load_extensions
     from wheelarm.priority import raise_control_path, worker_pool
-    from wheelarm.web.access_log import AccessLogger, redact_logs
-    from wheelarm.web.server import create_web_app
+    from wheelarm.web.connections import ConnectionGuard, GuardedSockSite
+    from wheelarm.web.log_guard import guard_logs
+    from wheelarm.web.server import create_web_app, make_runner
     from wheelarm.web.terminal_qr import render_qr
 
     sock = _listen(host, port)
@@ -247,20 +259,15 @@ async def _serve(config: Config, host: str, port: int) -> int:
     for extension in load_extensions():
         config = await extension.prepare(config)
     app = App(config)
-    redact_logs(app.token)
+    guard_logs(app.token)
     web_app = create_web_app(app)
-    runner = web.AppRunner(
-        web_app,
-        handle_signals=False,
-        shutdown_timeout=SHUTDOWN_GRACE_S,
-        access_log_class=AccessLogger,
-    )
+    runner = make_runner(web_app, SHUTDOWN_GRACE_S)
     try:
         await runner.setup()  # starts the app: drivers, then stages
     except BaseException:
         sock.close()
         raise
-    site = web.SockSite(runner, sock)
+    site = GuardedSockSite(runner, sock, ConnectionGuard())
     await site.start()
     # A token the user chose (environment, config) is not printed where logs may keep it; a
     # random one is, since this is the only place to learn it.
@@ -353,8 +360,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise SystemExit("wheelarm bench: --presses belongs to `bench soak`")
     if args.cpu_budget is not None and args.which == "task" and not args.realtime:
         raise SystemExit("wheelarm bench: --cpu-budget needs --realtime (lockstep time waits)")
-    if args.watch and not (args.realtime and args.which == "task"):
-        raise SystemExit("wheelarm bench: --watch belongs to `bench task --realtime`")
+    realtime_task = args.realtime and args.which == "task"
+    flags = (("--watch", args.watch), ("--load", args.load), ("--world-in-app", args.world_in_app))
+    for flag, given in flags:
+        if given and not realtime_task:
+            raise SystemExit(f"wheelarm bench: {flag} belongs to `bench task --realtime`")
     if args.which == "control":
         from wheelarm.bench.control import run_control_bench
 
@@ -395,6 +405,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
             cpu_budget=args.cpu_budget,
             calibrate_finger=not args.no_finger_calibration,
             watch=args.watch,
+            loaded=args.load,
+            world_in_app=args.world_in_app,
         )
     else:
         from wheelarm.bench.task import run_task_bench

@@ -7,7 +7,7 @@ from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Annotated, Any
 
 from aiohttp import web
-from pydantic import BaseModel, Field, ValidationError, field_validator
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
 from wheelarm.extensions import RemoteWorld, SimulatedWorld, Simulator, WorldSetup
 from wheelarm.web.messages import Message, describe
@@ -20,7 +20,8 @@ if TYPE_CHECKING:
     from wheelarm_sim.world import SimWorld
 
 NO_SIMULATOR = "no simulator: the configured drivers are real hardware"
-WORLD_READY = "world: serving at "  # the world process's first line once it serves
+WORLD_READY = "world: serving at "
+MAX_HOST_STALL_S = 10.0  # the world process's first line once it serves
 
 
 class FaultRequest(Message):
@@ -34,6 +35,13 @@ class FaultRequest(Message):
     def _float(cls, value: object) -> object:
         return float(value) if isinstance(value, int) and not isinstance(value, bool) else value
 
+    @model_validator(mode="after")
+    def _stall_bounded(self) -> FaultRequest:
+        # A stall blocks the whole loop on the real clock: the web server and STOP with it.
+        if self.kind == "host_stall" and (self.duration_s or 0.0) > MAX_HOST_STALL_S:
+            raise ValueError(f"a host_stall lasts at most {MAX_HOST_STALL_S:g} s")
+        return self
+
 
 class SimExtension(Simulator):
     """Registered as the ``sim`` entry point of ``wheelarm.extensions``."""
@@ -45,7 +53,7 @@ class SimExtension(Simulator):
 
     def web_routes(self, app: App) -> Sequence[web.AbstractRouteDef]:
         # The server's own helpers: the same body limits and error shape as every route.
-        from wheelarm.web.server import error, read_object
+        from wheelarm.web.server import error, read_object, require_control
 
         def world() -> SimWorld | None:
             from wheelarm_sim.world import SHARED_KEY
@@ -67,6 +75,7 @@ class SimExtension(Simulator):
             sim = world()
             if sim is None:
                 return error(NO_SIMULATOR, 404)
+            require_control(request)  # a view-only phone must not stall or blind the arm
             try:
                 req = FaultRequest.model_validate(await read_object(request))
                 sim.inject_fault(req.kind, req.duration_s)
@@ -81,6 +90,7 @@ class SimExtension(Simulator):
             sim = world()
             if sim is None:
                 return error(NO_SIMULATOR, 404)
+            require_control(request)
             sim.clear_faults()
             return web.json_response({"ok": True})
 

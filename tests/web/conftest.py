@@ -14,6 +14,7 @@ from aiohttp.test_utils import TestClient
 from wheelarm.app import App
 from wheelarm.clock import LockstepClock
 from wheelarm.config import Config, load_config
+from wheelarm.web.rate_limits import RateLimits
 from wheelarm.web.server import create_web_app
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -54,6 +55,7 @@ async def harness(
     config = _config().model_copy(deep=True)
     clock = LockstepClock()
     app = App(config, clock=clock, token=TOKEN)
-    client = await aiohttp_client(create_web_app(app))
+    # The request rates are a wall-clock matter, tested on their own (test_rate_limits).
+    client = await aiohttp_client(create_web_app(app, rate_limits=RateLimits(enabled=False)))
     await clock.advance(0.2)
     yield Harness(app, client, clock)

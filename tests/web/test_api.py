@@ -29,6 +29,7 @@ from wheelarm.drivers import (
     RangeDriver,
     RangeReading,
 )
+from wheelarm.web.rate_limits import RateLimits
 from wheelarm.web.server import create_web_app
 
 STATUS_FIELDS = {
@@ -251,7 +252,9 @@ async def test_jogging_into_the_stretched_out_arm_slows_halts_and_says_so(
     config = load_config(ROOT / "config.yaml", overrides)
     clock = LockstepClock()
     app = App(config, clock=clock, token=TOKEN)
-    h = Harness(app, await aiohttp_client(create_web_app(app)), clock)
+    h = Harness(
+        app, await aiohttp_client(create_web_app(app, rate_limits=RateLimits(enabled=False))), clock
+    )
     await clock.advance(0.2)
     period_s = 1.0 / config.control.rate_hz
     up = {"linear": [0.0, -1.0, 0.0], "angular": [0, 0, 0]}  # camera -y: up in the image
@@ -329,7 +332,9 @@ async def test_status_period_follows_the_configured_rate(
 ) -> None:
     config = load_config(ROOT / "config.yaml", ["sim.clock=lockstep", "control.rate_hz=80"])
     clock = LockstepClock()
-    client = await aiohttp_client(create_web_app(App(config, clock=clock, token=TOKEN)))
+    client = await aiohttp_client(
+        create_web_app(App(config, clock=clock, token=TOKEN), rate_limits=RateLimits(enabled=False))
+    )
     await clock.advance(1.0)
     resp = await client.get("/api/status", headers={"Authorization": f"Bearer {TOKEN}"})
     motion = (await resp.json())["motion"]
@@ -381,7 +386,7 @@ async def test_sim_endpoints_answer_404_with_non_sim_drivers(
 
     monkeypatch.setattr("wheelarm.app.create_driver", stand_in)
     app = App(config, clock=clock, token=TOKEN)
-    client = await aiohttp_client(create_web_app(app))
+    client = await aiohttp_client(create_web_app(app, rate_limits=RateLimits(enabled=False)))
     await clock.advance(0.2)
     auth = {"Authorization": f"Bearer {TOKEN}"}
     status = await (await client.get("/api/status", headers=auth)).json()

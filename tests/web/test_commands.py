@@ -10,7 +10,8 @@ import numpy as np
 
 from tests.web.conftest import TOKEN, Harness
 from tests.web.test_ws import connect, next_json
-from wheelarm.web.access_log import AccessLogger, SecretFilter, redact_url
+from wheelarm.web.access_log import AccessLogger, redact_url
+from wheelarm.web.log_guard import LogGuard
 from wheelarm.web.server import CLIENT_HEADER
 
 UP = {"linear": [0.0, -0.6, 0.0], "angular": [0.0, 0.0, 0.0]}
@@ -87,7 +88,7 @@ def test_the_token_is_redacted_from_logged_urls_and_every_log_line() -> None:
     assert redact_url(f"/#token={TOKEN}") == "/#token=REDACTED"
     logger = logging.getLogger("wheelarm.test.secret")
     handler = ListHandler()
-    handler.addFilter(SecretFilter(TOKEN))
+    handler.addFilter(LogGuard(TOKEN))
     logger.addHandler(handler)
     try:
         logger.warning("bad token %s from %s", TOKEN, "phone")

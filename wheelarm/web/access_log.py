@@ -1,14 +1,15 @@
-"""Logs without the pairing token: redacted from logged URLs and from every log line."""
+"""The access log: one bounded line per request, without the pairing token or the Referer."""
 
 from __future__ import annotations
 
-import logging
 import re
 
 from aiohttp import web
 from aiohttp.abc import AbstractAccessLogger
 
-REDACTED = "REDACTED"
+from wheelarm.web.log_guard import REDACTED, REPEAT_KEY, printable
+
+MAX_PATH_CHARS = 200
 # Polled all day by every open phone: logged only when they fail, or a day of use would put
 # hundreds of thousands of lines in the journal.
 QUIET_PATHS = ("/api/status", "/snapshot.jpg", "/static/", "/favicon.ico")
@@ -28,41 +29,15 @@ class AccessLogger(AbstractAccessLogger):
         routine = request.method == "GET" and response.status < 400
         if routine and request.path.startswith(QUIET_PATHS):
             return
+        # Refusals are a stranger's to repeat: limited per client and status (log_guard).
+        kind = f"{request.remote} {response.status}" if response.status >= 400 else None
         self.logger.info(
             '%s "%s %s" %d %d %.3fs',
             request.remote,
-            request.method,
-            redact_url(request.path_qs),
+            printable(request.method, 16),
+            printable(redact_url(request.path_qs), MAX_PATH_CHARS),
             response.status,
             response.body_length,
             time,
+            extra={REPEAT_KEY: kind} if kind else None,
         )
-
-
-class SecretFilter(logging.Filter):
-    """Replaces ``secret`` in every record a handler emits, whoever logged it."""
-
-    def __init__(self, secret: str) -> None:
-        super().__init__()
-        self.secret = secret
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        if not self.secret:
-            return True
-        message = record.getMessage()
-        if self.secret in message:
-            record.msg = message.replace(self.secret, REDACTED)
-            record.args = None
-        if record.exc_info and record.exc_text is None:
-            record.exc_text = logging.Formatter().formatException(record.exc_info)
-        if record.exc_text and self.secret in record.exc_text:
-            record.exc_text = record.exc_text.replace(self.secret, REDACTED)
-        return True
-
-
-def redact_logs(secret: str) -> SecretFilter:
-    """Install the filter on every handler of the root logger (where all records end)."""
-    secret_filter = SecretFilter(secret)
-    for handler in logging.getLogger().handlers:
-        handler.addFilter(secret_filter)
-    return secret_filter

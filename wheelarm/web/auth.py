@@ -11,11 +11,16 @@ from urllib.parse import urlsplit
 from aiohttp import web
 from aiohttp.typedefs import Middleware
 
+from wheelarm.web.connections import mark_paired
+from wheelarm.web.log_guard import printable
+from wheelarm.web.refusals import refusal
+
 PROTECTED_PREFIXES = ("/api/", "/stream.mjpg", "/snapshot.jpg", "/ws")
 # Browsers cannot set headers on a WebSocket; the GUI offers the token as a second subprotocol,
 # base64url-encoded so any token is a valid protocol name, and the server selects only this one.
 WS_PROTOCOL = "wheelarm"
 WS_TOKEN_PREFIX = "wheelarm.bearer."
+MAX_ORIGIN_CHARS = 100
 CHANGING_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
 
 Handler = Callable[[web.Request], Awaitable[web.StreamResponse]]
@@ -34,7 +39,7 @@ def _token_from_protocols(header: str) -> str | None:
             encoded = name.removeprefix(WS_TOKEN_PREFIX)
             try:
                 return base64.urlsafe_b64decode(encoded + "=" * (-len(encoded) % 4)).decode()
-            except (binascii.Error, UnicodeDecodeError):
+            except (binascii.Error, ValueError):  # not base64, not ASCII, not UTF-8 inside
                 return None
     return None
 
@@ -58,11 +63,10 @@ def origin_allowed(request: web.Request, allowed: list[str]) -> bool:
         return True  # not a browser: the token alone decides
     if origin in allowed:
         return True
-    return urlsplit(origin).netloc == request.host
-
-
-def refusal(message: str, status: int) -> web.Response:
-    return web.json_response({"error": message}, status=status)
+    try:
+        return urlsplit(origin).netloc == request.host
+    except ValueError:  # "http://[::1" and the like: no origin of ours
+        return False
 
 
 def make_auth_middleware(token: str, allowed_origins: list[str]) -> Middleware:
@@ -70,12 +74,16 @@ def make_auth_middleware(token: str, allowed_origins: list[str]) -> Middleware:
     async def auth(request: web.Request, handler: Handler) -> web.StreamResponse:
         if request.path.startswith(PROTECTED_PREFIXES):
             given = request_token(request)
-            if given is None or not secrets.compare_digest(given.encode(), token.encode()):
+            if given is None or not secrets.compare_digest(
+                given.encode("utf-8", "surrogateescape"), token.encode()
+            ):
                 return refusal(
                     "pairing token missing or wrong: open the link wheelarm printed", 401
                 )
+            mark_paired(request)
             if not origin_allowed(request, allowed_origins):
-                return refusal(f"origin {request.headers['Origin']} is not this arm's page", 403)
+                origin = printable(request.headers["Origin"], MAX_ORIGIN_CHARS)
+                return refusal(f"origin {origin} is not this arm's page", 403)
             # A cross-site form or text/plain POST needs no preflight; a JSON one does.
             needs_json = request.method == "POST" or (
                 request.method in CHANGING_METHODS and request.can_read_body

@@ -86,7 +86,7 @@ class CommandLayer:
             raise CommandError(f"unknown command {kind!r} (known: {known})", 400)
         if command.needs_client and caller.client is None:
             raise CommandError(f"{kind}: only a connected GUI can send it", 400)
-        if not command.anyone and not self._may_move(caller):
+        if not command.anyone and not self.may_command(caller):
             raise CommandError(VIEW_ONLY, 403)
         try:
             request = command.model.model_validate(body)
@@ -106,7 +106,7 @@ class CommandLayer:
             reason = f"{kind}: internal error ({type(exc).__name__}); arm stopped"
             raise CommandError(reason, 500) from exc
 
-    def _may_move(self, caller: Caller) -> bool:
+    def may_command(self, caller: Caller) -> bool:
         """The controlling GUI; a REST caller naming no GUI only while no GUI controls."""
         if caller.client is None:
             return self.registry.controller_id is None

@@ -54,7 +54,8 @@ class ControlRegistry:
         """The connected client a REST request names, if any (compared in constant time)."""
         if not key:
             return None
+        given = key.encode("utf-8", "surrogateescape")  # a header's stray bytes are no key
         for client in self.clients.values():
-            if secrets.compare_digest(client.key.encode(), key.encode()):
+            if secrets.compare_digest(client.key.encode(), given):
                 return client
         return None

@@ -16,10 +16,14 @@ from aiohttp import web
 from wheelarm.app import App
 from wheelarm.errors import TargetRejectedError
 from wheelarm.extensions import load_extensions
+from wheelarm.web.access_log import AccessLogger
 from wheelarm.web.auth import make_auth_middleware
-from wheelarm.web.commands import Caller, CommandError
+from wheelarm.web.commands import VIEW_ONLY, Caller, CommandError
+from wheelarm.web.connections import BODY_TIMEOUT_S, IDLE_TIMEOUT_S
 from wheelarm.web.json_input import MAX_BODY_BYTES, BadInputError, parse_object
 from wheelarm.web.overlays import FingerPathOverlay
+from wheelarm.web.rate_limits import RateLimits, make_rate_limit_middleware
+from wheelarm.web.refusals import make_refusals_middleware, refusal
 from wheelarm.web.stream import FrameEncoder, mjpeg_handler, snapshot_handler
 from wheelarm.web.ws import WebSocketHandler
 
@@ -30,6 +34,7 @@ SOURCE_STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 APP_KEY = web.AppKey("wheelarm_app", App)
 ENCODER_KEY = web.AppKey("encoder", FrameEncoder)
 WS_KEY = web.AppKey("ws", WebSocketHandler)
+LIMITS_KEY = web.AppKey("rate_limits", RateLimits)
 CLIENT_HEADER = "X-Wheelarm-Client"  # a connected GUI's key (its hello): REST as that GUI
 STATUS_MAX_AGE_S = 0.05  # /api/status bodies are rebuilt at most this often
 
@@ -67,20 +72,30 @@ def static_dir() -> Path:
 
 
 def error(message: str, status: int) -> web.Response:
-    return web.json_response({"error": message}, status=status)
+    return refusal(message, status)
+
+
+def _json_error(kind: type[web.HTTPError], message: str) -> web.HTTPError:
+    return kind(text=json.dumps({"error": message}), content_type="application/json")
 
 
 async def read_object(request: web.Request) -> dict[str, Any]:
     """The request's JSON object, bounded before parsing; a 4xx with one line when it is wrong."""
+    too_large = f"body over the limit of {MAX_BODY_BYTES} bytes"
     if request.content_length is not None and request.content_length > MAX_BODY_BYTES:
         raise web.HTTPRequestEntityTooLarge(
             max_size=MAX_BODY_BYTES,
             actual_size=request.content_length,
-            text=json.dumps({"error": f"body over the limit of {MAX_BODY_BYTES} bytes"}),
+            text=json.dumps({"error": too_large}),
             content_type="application/json",
         )
     try:
-        return parse_object(await request.read() if request.can_read_body else b"")
+        async with asyncio.timeout(BODY_TIMEOUT_S):  # a body sent a byte a minute is no body
+            raw = await request.read() if request.can_read_body else b""
+    except TimeoutError:
+        raise _json_error(web.HTTPRequestTimeout, "the body did not arrive in time") from None
+    try:
+        return parse_object(raw)
     except BadInputError as exc:
         raise web.HTTPBadRequest(
             text=json.dumps({"error": str(exc)}), content_type="application/json"
@@ -148,13 +163,55 @@ def build_routes(web_app: web.Application) -> None:
         web_app.router.add_static("/static/", static_dir(), show_index=False)
 
 
-def create_web_app(app: App, start_app: bool = True) -> web.Application:
+def controls(request: web.Request) -> bool:
+    """The request may change the arm's state: the controlling GUI's, or a script's while no
+    GUI controls (the rule of every command, docs/design.md §8.1)."""
+    commands = request.app[WS_KEY].commands
+    return commands.may_command(
+        Caller(commands.registry.by_key(request.headers.get(CLIENT_HEADER)))
+    )
+
+
+def require_control(request: web.Request) -> None:
+    """Raise the 403 ``view only`` refusal unless the request :func:`controls` the arm."""
+    if not controls(request):
+        raise _json_error(web.HTTPForbidden, VIEW_ONLY)
+
+
+def _is_controller(request: web.Request) -> bool:
+    if WS_KEY not in request.app:
+        return False
+    registry = request.app[WS_KEY].registry
+    client = registry.by_key(request.headers.get(CLIENT_HEADER))
+    return client is not None and registry.is_controller(client)
+
+
+def make_runner(web_app: web.Application, shutdown_timeout_s: float) -> web.AppRunner:
+    """The runner ``wheelarm run`` serves ``web_app`` with: the access log, idle timeouts."""
+    return web.AppRunner(
+        web_app,
+        handle_signals=False,
+        shutdown_timeout=shutdown_timeout_s,
+        access_log_class=AccessLogger,
+        keepalive_timeout=IDLE_TIMEOUT_S,
+    )
+
+
+def create_web_app(
+    app: App, start_app: bool = True, rate_limits: RateLimits | None = None
+) -> web.Application:
     """The aiohttp application around ``app``; it starts and stops ``app`` with itself."""
+    limits = rate_limits if rate_limits is not None else RateLimits()
     web_app = web.Application(
-        middlewares=[make_auth_middleware(app.token, app.config.web.allowed_origins)],
+        middlewares=[
+            make_refusals_middleware(MAX_BODY_BYTES),
+            make_rate_limit_middleware(limits, _is_controller),
+            make_auth_middleware(app.token, app.config.web.allowed_origins),
+        ],
         client_max_size=MAX_BODY_BYTES,
     )
     web_app[APP_KEY] = app
+    web_app[LIMITS_KEY] = limits
     # Drawn first, under the vision's overlay that app.start() adds.
     app.overlays.append(FingerPathOverlay(app))
     encoder = FrameEncoder(
