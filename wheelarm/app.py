@@ -75,6 +75,19 @@ class TaskOutcome:
     action: Action = PRESS
     knocked: int = 0  # the knocks that reached the knock force
 
+    @classmethod
+    def from_status(cls, last: dict[str, Any]) -> TaskOutcome:
+        """The outcome from ``/api/status``'s ``last_task`` (the benchmarks read it there)."""
+        action = Action(last.get("action", "press"), last.get("hold_s"), last.get("knocks"))
+        return cls(
+            last["outcome"],
+            last["reason"],
+            last["duration_s"],
+            last.get("surface_error_m"),
+            action,
+            int(last.get("knocked") or 0),
+        )
+
 
 def resolve_token(config: Config) -> str:
     """Pairing token: WHEELARM_TOKEN, else web.token, else a fresh random one."""

@@ -48,6 +48,7 @@ def run_jog_bench(
     try:
         with served_app(config_path, overrides, seed, prepared, budget) as (api, _, address):
             _first_view(api, prepared.targets)
+            assert address is not None  # the world runs in a process of its own here
             world = load_simulator().connect(address)
             try:
                 model = ArmModel.from_config(prepared.config.robot)

@@ -30,6 +30,7 @@ import numpy as np
 
 from wheelarm.app import TaskOutcome
 from wheelarm.bench.cpu_budget import CpuBudget
+from wheelarm.bench.load import Load
 from wheelarm.bench.stream_client import StreamClient
 from wheelarm.bench.task import (
     PreparedTrial,
@@ -156,22 +157,32 @@ def served_app(
     seed: int,
     prepared: PreparedTrial,
     budget: CpuBudget | None,
-) -> Iterator[tuple[ApiClient, ChildProcess, str]]:
+    world_in_app: bool = False,
+) -> Iterator[tuple[ApiClient, ChildProcess, str | None]]:
     """The world in a process of its own, the arm at the prepared start, and ``wheelarm run``
     (held to ``budget``) on it; both stopped on the way out. Also yields the world's address,
-    for a benchmark that reads the truth faster than the web API serves it."""
+    for a benchmark that reads the truth faster than the web API serves it. With
+    ``world_in_app`` the app runs the world itself, as a plain ``wheelarm run`` does (the
+    budget then holds both; no address)."""
     with tempfile.TemporaryDirectory(prefix="wheelarm-world-") as tmp:
         address = str(Path(tmp) / "world.sock")
         common = [*overrides, f"sim.seed={seed}", "sim.clock=realtime"]
         simulator = load_simulator()
-        world = ChildProcess(
-            simulator.world_process_argv(address, config_path, _sets(common)),
-            preexec=(lambda: os.sched_setaffinity(0, {WORLD_CORE})) if budget else None,
-        )
+        world: ChildProcess | None = None
         app: ChildProcess | None = None
         try:
-            world.wait_for(re.compile(re.escape(simulator.ready_line)), START_LIMIT_S, "the world")
-            _place(address, prepared.start.q)
+            if world_in_app:
+                start = [round(float(v), 6) for v in prepared.start.q]
+                placed = [f"sim.start_joints_rad={start}"]
+            else:
+                world = ChildProcess(
+                    simulator.world_process_argv(address, config_path, _sets(common)),
+                    preexec=(lambda: os.sched_setaffinity(0, {WORLD_CORE})) if budget else None,
+                )
+                ready = re.compile(re.escape(simulator.ready_line))
+                world.wait_for(ready, START_LIMIT_S, "the world")
+                _place(address, prepared.start.q)
+                placed = [f"sim.world={address}"]
             finger = [round(float(v), 6) for v in prepared.finger_xyz_m]
             app = ChildProcess(
                 [
@@ -188,7 +199,7 @@ def served_app(
                     *_sets(
                         [
                             *common,
-                            f"sim.world={address}",
+                            *placed,
                             f"web.token={TOKEN}",
                             f"robot.mounts.finger.xyz={finger}",
                             # The trial has measured its finger (or chose not to) already.
@@ -199,11 +210,12 @@ def served_app(
                 preexec=budget.enter if budget else None,
             )
             port = int(app.wait_for(SERVING, START_LIMIT_S, "wheelarm run").group(1))
-            yield ApiClient(port), app, address
+            yield ApiClient(port), app, None if world_in_app else address
         finally:
             if app is not None:
                 app.stop()
-            world.stop()
+            if world is not None:
+                world.stop()
 
 
 def realtime_trial(
@@ -215,12 +227,16 @@ def realtime_trial(
     calibrate_finger: bool = True,
     idle_s: float = 0.0,
     watch: bool = False,
+    loaded: bool = False,
+    world_in_app: bool = False,
 ) -> dict[str, Any]:
     """One trial on the wall clock; the per-trial record (the lockstep one plus timing).
 
     With ``idle_s`` the app is first left alone that long (no target, no request) and its CPU
     use then is the record's ``idle_cpu`` (cores). With ``watch`` a phone watches the video
-    all along, as a user does (``stream_kb``: what it received).
+    all along, as a user does (``stream_kb``: what it received). With ``loaded`` the press
+    runs beside 50 status pollers, 10 video watchers and a spinning process per core (``load``:
+    what they got). ``world_in_app``: see ``served_app``.
     """
     started = time.perf_counter()
     prepared = prepare_trial(config, seed, calibrate_finger)
@@ -228,15 +244,20 @@ def realtime_trial(
     if cpu_budget is not None:
         budget = CpuBudget.create(cpu_budget, APP_CORE, f"wheelarm-bench-{os.getpid()}")
     try:
-        with served_app(config_path, overrides, seed, prepared, budget) as (api, app, _):
+        served = served_app(config_path, overrides, seed, prepared, budget, world_in_app)
+        with served as (api, app, _):
             watcher = StreamClient(api.base, TOKEN) if watch else None
+            load = Load.heavy(api.base, TOKEN) if loaded else Load(api.base, TOKEN, 0, 0, 0)
             try:
-                record = _drive(api, app, budget, config, seed, prepared, idle_s)
+                with load:
+                    record = _drive(api, app, budget, config, seed, prepared, idle_s)
             finally:
                 if watcher is not None:
                     watcher.close()
             if watcher is not None:
                 record["stream_kb"] = round(watcher.bytes_read / 1024)
+            if loaded:
+                record["load"] = load.summary()
             if not record["success"]:
                 # What the app logged is the first thing to read about a failed trial.
                 lines = [line.rstrip() for line in app.lines if "aiohttp.access" not in line]
@@ -342,7 +363,7 @@ def _drive(
         app_cpu=round((app.cpu_s() - cpu0_s) / elapsed_s, 3),
         throttled_periods=(budget.throttled_periods() - throttled0) if budget else None,
     )
-    last = TaskOutcome(**status["last_task"]) if status["last_task"] else None
+    last = TaskOutcome.from_status(status["last_task"]) if status["last_task"] else None
     state = str(status["state"])
     return _judge(record, config, truth, last, touched_s, timed_out, BUDGET_S, state)
 
@@ -360,13 +381,17 @@ def run_realtime_bench(
     seed: int | None = None,
     calibrate_finger: bool = True,
     watch: bool = False,
+    loaded: bool = False,
+    world_in_app: bool = False,
 ) -> dict[str, Any]:
     """``trials`` wall-clock trials one after another; the benchmark's JSON object."""
     if trials < 1:
         raise ValueError("trials must be at least 1")
     first = config.sim.seed if seed is None else seed
     budget = "no CPU budget" if cpu_budget is None else f"{cpu_budget:g} of one core"
-    print(f"task bench (real time, {budget}): {trials} trial(s)", file=sys.stderr)
+    where = ", the world inside the app" if world_in_app else ""
+    under = ", under load" if loaded else ""
+    print(f"task bench (real time, {budget}{where}{under}): {trials} trial(s)", file=sys.stderr)
     records = []
     for i in range(trials):
         try:
@@ -378,6 +403,8 @@ def run_realtime_bench(
                 cpu_budget,
                 calibrate_finger,
                 watch=watch,
+                loaded=loaded,
+                world_in_app=world_in_app,
             )
         except Exception as exc:
             record = _empty_record(first + i, "error", f"{type(exc).__name__}: {exc}")
@@ -389,6 +416,8 @@ def run_realtime_bench(
     result.update(
         cpu_budget=cpu_budget,
         watched=watch,
+        loaded=loaded,
+        world_in_app=world_in_app,
         vision_fps=_percentile([r["vision_fps"] for r in records if r.get("vision_fps")], 50),
         vision_latency_s=_percentile(
             [r["vision_latency_s"] for r in records if r.get("vision_latency_s")], 95

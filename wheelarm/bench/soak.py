@@ -109,7 +109,7 @@ async def _lockstep_press(app: Any, prepared: PreparedTrial, index: int) -> dict
         while app.task is not None:
             await clock.advance(STEP_S)
     status = app.status()
-    last = TaskOutcome(**status["last_task"]) if status["last_task"] else None
+    last = TaskOutcome.from_status(status["last_task"]) if status["last_task"] else None
     since = _truth_since(world.truth(), *before)
     return _judge(record, config, since, last, touched_s, timed_out, PRESS_BUDGET_S, app.state)
 
@@ -186,7 +186,7 @@ def _realtime_soak(
                     timed_out = not _ended(status)
                     if timed_out:
                         api.call("POST", "/api/stop", {})
-                    last = TaskOutcome(**status["last_task"]) if status["last_task"] else None
+                    last = TaskOutcome.from_status(status["last_task"]) if status["last_task"] else None
                     since = _truth_since(api.get("/api/sim/truth"), *before)
                     record = _judge(
                         record,
