@@ -8,13 +8,14 @@ import errno
 import gc
 import json
 import logging
+import math
 import os
 import signal
 import socket
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 from wheelarm.config import Config, load_config
 from wheelarm.errors import ConfigError, WheelarmError
@@ -25,16 +26,25 @@ if TYPE_CHECKING:
 
 DEFAULT_CONFIG = "config.yaml"
 SHUTDOWN_GRACE_S = 1.5
+MAX_PORT = 65535
+MAX_BOARD_LENGTH_M = 1.0  # a calibration board's square or marker: centimetres, never metres
 
 
-def _common(top_level: bool) -> argparse.ArgumentParser:
+class OneLineParser(argparse.ArgumentParser):
+    """A command-line mistake is one line on stderr and exit status 2, not a usage screen."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: {message} (see --help)\n")
+
+
+def _common(top_level: bool) -> OneLineParser:
     """``--config``, ``--set`` and ``-v``, accepted before and after the subcommand.
 
     argparse copies every subcommand default over the top-level value, so the subcommand's
     copies default to SUPPRESS and keep their ``--set`` items apart: ``parse_args`` combines
     both positions (the subcommand's ``--config`` wins; ``--set`` items accumulate, top first).
     """
-    common = argparse.ArgumentParser(add_help=False)
+    common = OneLineParser(add_help=False)
     common.add_argument(
         "--config",
         default=DEFAULT_CONFIG if top_level else argparse.SUPPRESS,
@@ -61,7 +71,7 @@ def _common(top_level: bool) -> argparse.ArgumentParser:
 
 def build_parser() -> argparse.ArgumentParser:
     common = _common(top_level=False)
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="wheelarm",
         description="One-touch button pressing for a wheelchair-mounted robot arm.",
         parents=[_common(top_level=True)],
@@ -70,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", parents=[common], help="start the arm and the phone GUI")
     run.add_argument("--host", default=None, help="listen address (default: web.host)")
-    run.add_argument("--port", type=int, default=None, help="TCP port, 0 = any free (web.port)")
+    run.add_argument("--port", type=_port, default=None, help="TCP port, 0 = any free (web.port)")
 
     sub.add_parser("drivers", parents=[common], help="list installed drivers and whether they load")
 
@@ -131,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
         "calibrate", parents=[common], help="calibrate the camera, the joints or the finger"
     )
     cal.add_argument("what", choices=["camera", "joints", "finger"])
-    cal.add_argument("--views", type=int, default=15, help="camera: views to collect")
+    cal.add_argument("--views", type=_positive_int, default=15, help="camera: views to collect")
     board = cal.add_mutually_exclusive_group()
     board.add_argument(
         "--board",
@@ -148,9 +158,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="camera: a ChArUco board instead, counted by its squares (e.g. 7x5); needs --marker-m",
     )
     cal.add_argument(
-        "--square-m", type=float, default=0.025, help="camera: square side (m, default: 0.025)"
+        "--square-m", type=_length_m, default=0.025, help="camera: square side (m, default: 0.025)"
     )
-    cal.add_argument("--marker-m", type=float, default=None, help="camera: ChArUco marker side (m)")
+    cal.add_argument(
+        "--marker-m", type=_length_m, default=None, help="camera: ChArUco marker side (m)"
+    )
     cal.add_argument(
         "--charuco-dict",
         default="DICT_4X4_50",
@@ -176,6 +188,28 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"{text!r}: must be at least 1")
+    return value
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a port number") from None
+    if not 0 <= value <= MAX_PORT:
+        raise argparse.ArgumentTypeError(f"{text}: a port is 0 (any free one) to {MAX_PORT}")
+    return value
+
+
+def _length_m(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and 0.0 < value <= MAX_BOARD_LENGTH_M):
+        raise argparse.ArgumentTypeError(
+            f"{text}: a length in metres, in (0, {MAX_BOARD_LENGTH_M}]"
+        )
     return value
 
 
