@@ -186,7 +186,11 @@ def _realtime_soak(
                     timed_out = not _ended(status)
                     if timed_out:
                         api.call("POST", "/api/stop", {})
-                    last = TaskOutcome.from_status(status["last_task"]) if status["last_task"] else None
+                    last = (
+                        TaskOutcome.from_status(status["last_task"])
+                        if status["last_task"]
+                        else None
+                    )
                     since = _truth_since(api.get("/api/sim/truth"), *before)
                     record = _judge(
                         record,
