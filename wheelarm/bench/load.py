@@ -2,44 +2,62 @@
 
 from __future__ import annotations
 
+import http.client
 import os
 import subprocess
 import sys
 import threading
-import urllib.error
-import urllib.request
+import urllib.parse
 from types import TracebackType
-
-from wheelarm.bench.stream_client import StreamClient
 
 POLL_PERIOD_S = 0.1  # a poller asks for the status this often (a phone's GUI does every 0.25 s)
 # One process spinning on a core: a software update, thermal throttling, another program.
 HOG_CODE = "while True: pass"
 
 
-class StatusPoller:
-    """A client asking for ``/api/status`` over and over, in a thread of its own."""
+def client_address(index: int) -> str:
+    """A loopback address of its own for client ``index`` (Linux answers all of 127/8), so
+    that the app sees many phones, as it would on a Wi-Fi, not one client that floods it."""
+    return f"127.0.{1 + index // 250}.{1 + index % 250}"
 
-    def __init__(self, base_url: str, token: str) -> None:
-        self.request = urllib.request.Request(
-            f"{base_url}/api/status", headers={"Authorization": f"Bearer {token}"}
-        )
+
+class LoadClient:
+    """A client of its own address reading ``path`` over and over, in a thread of its own:
+    the status every ``POLL_PERIOD_S``, or a video stream as fast as it comes."""
+
+    def __init__(self, base_url: str, token: str, path: str, index: int) -> None:
+        url = urllib.parse.urlsplit(base_url)
+        self.host, self.port = url.hostname or "127.0.0.1", url.port or 80
+        self.path, self.token = path, token
+        self.source = (client_address(index), 0)
         self.answered = 0
         self.refused = 0
+        self.bytes_read = 0
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._poll, name="status poller", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=f"load {path}", daemon=True)
         self._thread.start()
 
-    def _poll(self) -> None:
-        while not self._stop.wait(POLL_PERIOD_S):
+    def _run(self) -> None:
+        streaming = self.path.endswith(".mjpg")
+        while not self._stop.is_set():
+            conn = http.client.HTTPConnection(
+                self.host, self.port, timeout=10, source_address=self.source
+            )
             try:
-                with urllib.request.urlopen(self.request, timeout=10) as answer:
-                    answer.read()
-                self.answered += 1
-            except urllib.error.HTTPError:
-                self.refused += 1  # throttled: the app defends itself, the poller goes on
+                conn.request("GET", self.path, headers={"Authorization": f"Bearer {self.token}"})
+                answer = conn.getresponse()
+                if answer.status >= 400:
+                    self.refused += 1  # throttled: the app defends itself, the client goes on
+                if not streaming:
+                    self.bytes_read += len(answer.read())
+                while streaming and not self._stop.is_set() and (chunk := answer.read(65536)):
+                    self.bytes_read += len(chunk)
+                self.answered += answer.status < 400
             except OSError:
-                self._stop.wait(0.5)
+                self._stop.wait(0.5)  # the app busy or refusing: ask again, as a phone does
+            finally:
+                conn.close()
+            self._stop.wait(POLL_PERIOD_S)
 
     def close(self) -> None:
         self._stop.set()
@@ -53,8 +71,8 @@ class Load:
     def __init__(self, base_url: str, token: str, pollers: int, streams: int, hogs: int) -> None:
         self.base_url, self.token = base_url, token
         self.pollers_n, self.streams_n, self.hogs_n = pollers, streams, hogs
-        self.pollers: list[StatusPoller] = []
-        self.streams: list[StreamClient] = []
+        self.pollers: list[LoadClient] = []
+        self.streams: list[LoadClient] = []
         self.hogs: list[subprocess.Popen[bytes]] = []
 
     @classmethod
@@ -64,8 +82,15 @@ class Load:
 
     def __enter__(self) -> Load:
         self.hogs = [subprocess.Popen([sys.executable, "-c", HOG_CODE]) for _ in range(self.hogs_n)]
-        self.streams = [StreamClient(self.base_url, self.token) for _ in range(self.streams_n)]
-        self.pollers = [StatusPoller(self.base_url, self.token) for _ in range(self.pollers_n)]
+        # The bench's own client is 127.0.0.1: the load's clients start after it.
+        self.streams = [
+            LoadClient(self.base_url, self.token, "/stream.mjpg", 1 + i)
+            for i in range(self.streams_n)
+        ]
+        self.pollers = [
+            LoadClient(self.base_url, self.token, "/api/status", 1 + self.streams_n + i)
+            for i in range(self.pollers_n)
+        ]
         return self
 
     def __exit__(
@@ -77,10 +102,8 @@ class Load:
         for hog in self.hogs:
             hog.kill()
             hog.wait()
-        for poller in self.pollers:
-            poller.close()
-        for stream in self.streams:
-            stream.close()
+        for client in (*self.pollers, *self.streams):
+            client.close()
 
     def summary(self) -> dict[str, int]:
         """What the load got from the app: status answers, refusals, video bytes (KiB)."""
