@@ -7,6 +7,7 @@ import logging
 import math
 import os
 import secrets
+import time
 from contextlib import AsyncExitStack
 from dataclasses import dataclass
 from typing import Any, Literal, cast
@@ -46,6 +47,7 @@ log = logging.getLogger(__name__)
 
 # The rough reach check before any motion uses the median of this many recent sonar ranges.
 REACH_RANGE_MAX_AGE_S = 1.0
+RELEASE_POLL_S = 0.02  # how often a shutdown looks whether the finger is free yet
 REACH_RANGE_MIN_COUNT = 3
 
 State = Literal[
@@ -280,6 +282,17 @@ class App:
             return
         self.control.stop()
         log.info("halt: %s", reason)
+
+    async def release_touch(self, limit_s: float) -> None:
+        """Shutting down: wait, at most ``limit_s`` of wall time, while the control loop backs a
+        finger left touching something off (its relief after a halt), so no exit leaves it
+        pressing a button until the next start."""
+        deadline_s = time.monotonic() + limit_s
+        while self._started and time.monotonic() < deadline_s:
+            reading = self.topics.contacts.latest()
+            if self.control.mode != "backoff" and not (reading is not None and reading.contact):
+                return
+            await asyncio.sleep(RELEASE_POLL_S)
 
     def stop_motion(self) -> None:
         """The STOP button: halt at once and stay stopped until the next command."""

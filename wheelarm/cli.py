@@ -26,6 +26,7 @@ if TYPE_CHECKING:
 
 DEFAULT_CONFIG = "config.yaml"
 SHUTDOWN_GRACE_S = 1.5
+RELEASE_LIMIT_S = 0.8  # the back-off of a touching finger at shutdown, at most (wall time)
 MAX_PORT = 65535
 MAX_BOARD_LENGTH_M = 1.0  # a calibration board's square or marker: centimetres, never metres
 
@@ -320,6 +321,9 @@ async def _serve(config: Config, host: str, port: int) -> int:
     await stop.wait()
     print("wheelarm: stopping (arm halted)", flush=True)
     app.halt("signal received")
+    # A halt in the press window leaves the finger on the button; the control loop's relief
+    # backs it off, and the stages must still run for that.
+    await app.release_touch(RELEASE_LIMIT_S)
     try:
         await asyncio.wait_for(runner.cleanup(), timeout=SHUTDOWN_GRACE_S)
     except TimeoutError:
