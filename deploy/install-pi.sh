@@ -43,6 +43,9 @@ raspi-config nonint do_spi 0 || echo "enable SPI yourself: sudo raspi-config" >&
 install -m 0644 "$SRC/deploy/99-wheelarm-serial.rules" /etc/udev/rules.d/
 udevadm control --reload-rules && udevadm trigger --subsystem-match=usb-serial
 install -m 0644 "$SRC/deploy/wheelarm.service" /etc/systemd/system/wheelarm.service
+install -d /etc/systemd/journald.conf.d
+install -m 0644 "$SRC/deploy/journald-wheelarm.conf" /etc/systemd/journald.conf.d/wheelarm.conf
+systemctl try-restart systemd-journald.service
 systemctl daemon-reload
 systemctl enable wheelarm.service
 systemctl try-restart wheelarm.service  # an update: the running service gets the new code
