@@ -239,21 +239,6 @@ def _load(args: argparse.Namespace) -> Config:
     return load_config(args.config, args.overrides)
 
 
-def _lan_urls(host: str, port: int, token: str | None) -> list[str]:
-    """The links to print: with the token in the fragment (browsers never send it), or without."""
-    if host not in ("0.0.0.0", "::", ""):
-        names = {host}
-    else:
-        names = {"127.0.0.1", f"{socket.gethostname()}.local"}
-        try:
-            for info in socket.getaddrinfo(socket.gethostname(), None, socket.AF_INET):
-                names.add(str(info[4][0]))
-        except OSError:
-            pass
-    suffix = f"#token={token}" if token else ""
-    return [f"http://{name}:{port}/{suffix}" for name in sorted(names)]
-
-
 def _listen(host: str, port: int) -> socket.socket:
     """The server's socket, bound before any driver starts: a busy port must touch no device."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
@@ -278,8 +263,8 @@ async def _serve(config: Config, host: str, port: int) -> int:
     from wheelarm.priority import raise_control_path, worker_pool
     from wheelarm.web.connections import ConnectionGuard, GuardedSockSite
     from wheelarm.web.log_guard import guard_logs
+    from wheelarm.web.pairing_links import print_pairing_links
     from wheelarm.web.server import create_web_app, make_runner
-    from wheelarm.web.terminal_qr import render_qr
 
     sock = _listen(host, port)
     # Before any worker thread exists: they inherit this thread's priority and lower their own.
@@ -308,16 +293,8 @@ async def _serve(config: Config, host: str, port: int) -> int:
     # random one is, since this is the only place to learn it.
     chosen = bool(os.environ.get("WHEELARM_TOKEN") or config.web.token)
     shown = None if chosen and not sys.stdout.isatty() else app.token
-    urls = _lan_urls(host, sock.getsockname()[1], shown)
-    print(f"wheelarm: serving on port {sock.getsockname()[1]}; open on the phone:", flush=True)
-    for url in urls:
-        print(f"  {url}", flush=True)
-    if shown is None:
-        print("  (pair with the token you set: WHEELARM_TOKEN or web.token)", flush=True)
-    else:
-        qr = await asyncio.to_thread(render_qr, urls[-1])
-        if qr:
-            print(qr, flush=True)
+    # Reading the interfaces and drawing the QR Code stay off the loop the control path runs on.
+    await asyncio.to_thread(print_pairing_links, host, sock, shown)
     await stop.wait()
     print("wheelarm: stopping (arm halted)", flush=True)
     app.halt("signal received")
