@@ -11,7 +11,7 @@ import pytest
 
 from tests.task_harness import Sim, start_sim
 from wheelarm.errors import TargetRejectedError
-from wheelarm.task import ECHO_SURFACES, STROKE_SONAR_SEARCH_M
+from wheelarm.task import CAMERA_STOPPED, ECHO_SURFACES, LOST_SIGHT, STROKE_SONAR_SEARCH_M
 from wheelarm.vision.target import TargetEstimate
 
 pytestmark = [pytest.mark.slow, pytest.mark.lockstep_pool]
@@ -51,7 +51,7 @@ async def test_camera_freeze_halts_within_100_ms_and_aborts() -> None:
         await sim.until(lambda: sim.app.task is None, 10, "abort after the freeze")
         last = sim.app.last_task
         assert last is not None and last.outcome == "aborted"
-        assert last.reason in ("the camera stopped sending images", "lost sight of the button")
+        assert last.reason in (CAMERA_STOPPED, LOST_SIGHT)
         assert sim.app.status()["last_task"]["reason"] == last.reason
         await recover_and_start_again(sim)
     finally:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any, Literal, cast
 
 from wheelarm.actions import ACTION_KINDS, PRESS, Action
+from wheelarm.button_names import button_names, name_at
 from wheelarm.clock import Clock, LockstepClock, RealClock
 from wheelarm.config import Config
 from wheelarm.control.jog import JogCommandError
@@ -76,6 +77,7 @@ class TaskOutcome:
     surface_error_m: float | None = None  # first touch past (+) the surface the vision saw
     action: Action = PRESS
     knocked: int = 0  # the knocks that reached the knock force
+    button: str | None = None  # where the button sits among those found ("at the top left")
 
     @classmethod
     def from_status(cls, last: dict[str, Any]) -> TaskOutcome:
@@ -88,6 +90,7 @@ class TaskOutcome:
             last.get("surface_error_m"),
             action,
             int(last.get("knocked") or 0),
+            last.get("button"),
         )
 
 
@@ -135,6 +138,7 @@ class App:
         self.model: ArmModel
         self.task: PressTask | None = None
         self.task_action = PRESS  # what the running (or last) task was asked to do
+        self.task_button: str | None = None  # the running task's button, by its place
         self._task_future: asyncio.Task[None] | None = None
         # The mapper's bundle adjustment gets its own thread so it never delays tracking (on
         # the lockstep clock the pipeline maps inline instead, so that a seed fixes the run).
@@ -245,7 +249,10 @@ class App:
     def _stage_failed(self, name: str, exc: BaseException) -> None:
         reason = str(exc) if isinstance(exc, HardwareFaultError) else f"{name} failed: {exc}"
         if self.task is not None:
-            self.task.halted(f"the arm stopped because {reason}")
+            self.task.halted(
+                f"the arm stopped because {reason}: check that part and its cable, then tap "
+                "the button again; restart wheelarm if it happens again"
+            )
         self.halt(reason)
         self.warning = reason
 
@@ -384,6 +391,12 @@ class App:
             radius = self.buttons.snap_radius_px(snap_radius_px)
             button = await self.buttons.button_at(self._seen_frame(frame_seq), aim, radius)
             aim = button.center_px
+        # Named by its place among the buttons found in the picture the user chose in (the
+        # vision reads no labels), as the scan named it; a knock's spot has no name.
+        button_name = None
+        if action.needs_button:
+            listed = await self.buttons.buttons_in(self._seen_frame(frame_seq))
+            button_name = name_at(listed, *aim)
         range_m = self._refuse_if_clearly_unreachable(*aim)
         inputs = TaskInputs(
             self.config,
@@ -411,6 +424,7 @@ class App:
             task = PressTask(inputs, self._task_state, hold_s=action.hold_s)
         self.task = task
         self.task_action = action
+        self.task_button = button_name
         self._state = "selecting"
         self._task_future = asyncio.create_task(self._run_task(task), name="press task")
         return {"x": sx, "y": sy, "snapped": (sx, sy) != (x, y), "frame_seq": frame_seq}
@@ -420,7 +434,9 @@ class App:
         order: centre and radius in image pixels, and which frame it looked at."""
         frame = self._seen_frame(frame_seq)
         height, width = frame.image.shape[:2]
-        buttons = await self.buttons.buttons_in(frame)
+        listed = await self.buttons.buttons_in(frame)
+        names = button_names(listed)
+        buttons = [{**b, "name": name} for b, name in zip(listed, names, strict=True)]
         return {"frame_seq": frame.seq, "width": width, "height": height, "buttons": buttons}
 
     def _refuse_if_clearly_unreachable(self, x: float, y: float) -> float | None:
@@ -444,7 +460,12 @@ class App:
         except Exception as exc:
             log.exception("press task failed")
             self.halt("press task failed")
-            result = TaskResult("aborted", f"internal error: {exc}", 0.0)
+            result = TaskResult(
+                "aborted",
+                f"internal error: {exc}; tap the button again, and restart wheelarm if it "
+                "happens again",
+                0.0,
+            )
         self.last_task = TaskOutcome(
             result.outcome,
             result.reason,
@@ -452,6 +473,17 @@ class App:
             result.surface_error_m,
             self.task_action,
             task.knocked if isinstance(task, KnockTask) else 0,
+            self.task_button,
+        )
+        # The one line per task a log reader needs: what, which button, how long, how hard.
+        log.info(
+            "task %s: %s, button %s, %.1f s, peak force %.1f N%s",
+            self.task_action.label(),
+            result.outcome,
+            self.task_button or "none",
+            result.duration_s,
+            result.peak_force_n,
+            f": {result.reason}" if result.reason else "",
         )
         self._state = result.outcome
         self.task = None
@@ -549,6 +581,7 @@ class App:
                     **self.last_task.action.as_dict(),
                     "label": self.last_task.action.label(),
                     "knocked": self.last_task.knocked,
+                    "button": self.last_task.button,
                 }
                 if self.last_task
                 else None
@@ -572,6 +605,7 @@ class App:
             "label": self.task_action.label(),
             "knocked": knocked,
             "busy": task.busy,
+            "button": self.task_button,
         }
 
     def _vision_status(self) -> dict[str, Any]:

@@ -74,7 +74,10 @@ class KnockTask(PressTask):
             return
         self.io.control.guarded_move(delta_cam / distance_m, MOVE_SPEED_MPS, distance_m)
         if not await self._move_ends(MOVE_TIMEOUT_S):
-            raise TaskAbort("could not get the finger in front of that spot in time")
+            raise TaskAbort(
+                "could not get the finger in front of that spot in time: point the camera "
+                "straight at it, 20–50 cm away, and try again"
+            )
 
     async def _knocking(self) -> None:
         self._enter("knocking")
@@ -120,7 +123,10 @@ class KnockTask(PressTask):
             self._check_live(frozen)
             status = self._control_status()
             if self.io.clock.now() > deadline_s:
-                raise TaskAbort("the knock took too long: the arm did not move as asked")
+                raise TaskAbort(
+                    "the knock took too long: the arm did not move as asked; check that nothing "
+                    "holds the arm back, then try again"
+                )
             if status is None or status.mode != "guarded" or status.travelled_m is None:
                 continue
             touched_at_m = status.touched_at_m
@@ -131,7 +137,8 @@ class KnockTask(PressTask):
             if status.move_done and touched_at_m is not None:
                 raise TaskAbort(
                     f"the surface gave way: {self._knock_force_n:.1f} N not reached "
-                    f"{travel_m * 1000:.0f} mm after touching it"
+                    f"{travel_m * 1000:.0f} mm after touching it; knock on something firm, "
+                    "such as a door"
                 )
             if status.move_done and done_since_s is None:
                 done_since_s = self.io.clock.now()
@@ -141,7 +148,8 @@ class KnockTask(PressTask):
             if status.move_done and not late_touch:
                 raise TaskAbort(
                     f"no contact within {reach_m * 100:.1f} cm: the surface is not where the "
-                    "distance sensor put it, or the finger sensor does not respond"
+                    "distance sensor put it, or the finger sensor does not respond; point the "
+                    "camera straight at the surface and try again, or check the finger sensor"
                 )
 
     # pieces --------------------------------------------------------------------------------

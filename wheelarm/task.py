@@ -78,6 +78,16 @@ SENSOR_CHECK_S = 0.5
 SENSOR_PAST_SURFACE_M = 0.001
 SLOW_BEFORE_SURFACE_M = 0.002  # the stroke goes on at task.push_speed_mps from here on (m)
 SENSOR_SILENT = "the finger sensor did not respond: check the sensor and its cable"
+# Every reason ends in what the user can do next (tests/test_abort_reasons.py walks them).
+CAMERA_STOPPED = "the camera stopped sending images: check its cable, then tap the button again"
+LOST_SIGHT = (
+    "lost sight of the button: keep it in view, with nothing in front of it, and tap it again"
+)
+REACH_NEXT_STEP = "move the wheelchair or the arm nearer the button, then tap it again"
+CANCELLED = "cancelled by the user: tap a button in the picture to start again"
+STOPPED = "stopped by the user: tap a button in the picture to go on"
+BACKED_OFF = "the finger backed off; check what it touched, then tap the button again"
+ARM_STOPPED_NEXT_STEP = "check the arm's power and cables, then tap the button again"
 # During the stroke the sonar's own surface (median of at least this many readings) bounds the
 # search too: the stroke ends a margin past it (docs/design.md, "The dead-sensor bound"). The
 # margin is narrow where the sonar may hear the plate behind a proud cap, which puts its surface
@@ -277,7 +287,7 @@ class PressTask:
         """The app halted the arm for a failure (not a STOP): end aborted with this reason."""
         self._halt_reason = reason
 
-    def cancel(self, reason: str = "cancelled by the user") -> None:
+    def cancel(self, reason: str = CANCELLED) -> None:
         """Ask the task to retract and end aborted (takes effect within one poll)."""
         self._cancel_reason = reason
 
@@ -289,7 +299,7 @@ class PressTask:
         try:
             await self._steps()
         except TaskAbort as abort:
-            log.info("press task aborted: %s", abort.reason)
+            log.debug("press task aborted: %s", abort.reason)
             if abort.retract:
                 await self._safe_retract()
             return self._result("aborted", abort.reason)
@@ -297,14 +307,18 @@ class PressTask:
             # The arm faulted (or began backing off) between two of the task's checks.
             backoff = self.io.control.backoff_reason
             fault = self.io.control.fault
-            reason = f"{backoff}: the finger backed off" if backoff else f"the arm stopped: {fault}"
-            log.info("press task aborted: %s", reason)
+            reason = (
+                f"{backoff}: {BACKED_OFF}"
+                if backoff
+                else f"the arm stopped: {fault}; {ARM_STOPPED_NEXT_STEP}"
+            )
+            log.debug("press task aborted: %s", reason)
             return self._result("aborted", reason)
         except TaskStopped:
             # The app has already halted the arm; nothing moves any more.
             if self._halt_reason is not None:
                 return self._result("aborted", self._halt_reason)
-            return self._result("stopped", "stopped by the user")
+            return self._result("stopped", STOPPED)
         finally:
             self.io.vision.clear_target()
         self.io.control.hold()
@@ -509,7 +523,8 @@ class PressTask:
             if status.move_done and status.touched_at_m is not None:
                 raise TaskAbort(
                     f"the button did not give way: {self.cfg.press_force_n:.0f} N not reached "
-                    f"{self.cfg.press_travel_m * 1000:.0f} mm after touching it"
+                    f"{self.cfg.press_travel_m * 1000:.0f} mm after touching it; check that it "
+                    "is a push button, then tap it again"
                 )
             if status.move_done and done_since_s is None:
                 done_since_s = self.io.clock.now()
@@ -591,7 +606,8 @@ class PressTask:
             return SENSOR_SILENT
         return (
             f"no contact within {reach_m * 100:.1f} cm: the button is not where it looked, "
-            "or the finger sensor does not respond"
+            "or the finger sensor does not respond; tap the button again from straight in "
+            "front of it, or check the finger sensor's cable"
         )
 
     def coast_s(self) -> float:
@@ -617,7 +633,8 @@ class PressTask:
             if weak.update(self._force_n(reading), self.io.clock.now()):
                 raise TaskAbort(
                     f"the force fell below {self.cfg.press_force_n:.0f} N while holding: the "
-                    "finger slipped off the button, or the finger sensor stopped responding"
+                    "finger slipped off the button, or the finger sensor stopped responding; tap "
+                    "the button again, or check the sensor if it happens again"
                 )
 
     def _note_force(self) -> ContactReading | None:
@@ -766,7 +783,10 @@ class PressTask:
                 f"{fps:.0f} frames/s); keep the panel in view and try again"
             )
         if ready.map_good and not self._target_fresh():
-            return "lost sight of the button while measuring the wall: keep it in view"
+            return (
+                "lost sight of the button while measuring the wall: keep it in view and tap "
+                "it again"
+            )
         return (
             "could not build a 3D view of the panel: move the arm so the button is "
             "in the middle of the view, 20–50 cm away, and try again"
@@ -783,9 +803,10 @@ class PressTask:
             raise TaskStopped
         backoff = self.io.control.backoff_reason
         if self.io.control.mode == "backoff":
-            raise TaskAbort(f"{backoff}: the finger backed off", retract=False)
+            raise TaskAbort(f"{backoff}: {BACKED_OFF}", retract=False)
         if self.io.control.mode == "fault":
-            raise TaskAbort(f"the arm stopped: {self.io.control.fault}", retract=False)
+            fault = self.io.control.fault
+            raise TaskAbort(f"the arm stopped: {fault}; {ARM_STOPPED_NEXT_STEP}", retract=False)
 
     def _camera_delivering(self) -> bool:
         """False while no new frame comes; aborts once that lasted ``task.lost_timeout_s``."""
@@ -795,7 +816,7 @@ class PressTask:
             return True
         self._lost_since_s = self._lost_since_s or now
         if now - self._lost_since_s > self.cfg.lost_timeout_s:
-            raise TaskAbort("the camera stopped sending images")
+            raise TaskAbort(CAMERA_STOPPED)
         return False
 
     def _check_common(self, allow_lost: bool) -> None:
@@ -808,7 +829,7 @@ class PressTask:
         if lost:
             self._lost_since_s = self._lost_since_s or now
             if now - self._lost_since_s > self.cfg.lost_timeout_s:
-                raise TaskAbort("lost sight of the button")
+                raise TaskAbort(LOST_SIGHT)
         else:
             self._lost_since_s = None
 
@@ -838,10 +859,12 @@ def press_pose_reason(
     for offset in (config.task.standoff_m, 0.0):
         pose = solve_press_pose(model, q, point + offset * normal, -normal, margin)
         if not pose.reachable:
-            return pose.reason
+            return f"{pose.reason}: {REACH_NEXT_STEP}"
         q = pose.q
     if not math.isfinite(float(np.linalg.norm(point))):
-        return "the button position is not known"
+        return (
+            "the button's position is not known: keep it in view, 20–50 cm away, and tap it again"
+        )
     return None
 
 
@@ -863,5 +886,5 @@ def rough_reach_reason(
     goal = point + config.task.standoff_m * normal
     solved = solve_press_pose(model, q, goal, -normal, config.robot.joint_margin_rad)
     if solved.position_error_m > 0.03:
-        return solved.reason
+        return f"{solved.reason}: {REACH_NEXT_STEP}"
     return None
