@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from wheelarm.bench.realtime import ChildProcess
+from wheelarm.cli import _listen
 from wheelarm.host_addresses import HostAddress
 from wheelarm.web import pairing_links
 from wheelarm.web.pairing_links import pairing_links as links_for
@@ -39,6 +40,7 @@ FAKE_PAIRS = [(a.interface, str(a.ip)) for a in FAKE_INTERFACES]
 # Run in the child: Debian's hostname resolution (127.0.1.1) and the fake interfaces.
 CHILD = f"""
 import ipaddress, socket, sys
+from wheelarm.cli import _listen
 from wheelarm.host_addresses import HostAddress
 from wheelarm.web import pairing_links
 real_getaddrinfo = socket.getaddrinfo
@@ -159,6 +161,17 @@ def test_served_versions_follow_the_socket() -> None:
         assert pairing_links.served_versions(v6) == {6}  # create_server sets IPV6_V6ONLY
     with socket.create_server(("::", 0), family=socket.AF_INET6, dualstack_ipv6=True) as dual:
         assert pairing_links.served_versions(dual) == {4, 6}
+
+
+def test_run_on_every_address_answers_ipv4_and_ipv6() -> None:
+    if not socket.has_dualstack_ipv6():
+        pytest.skip("this machine has no IPv6")
+    with _listen("::", 0) as sock:
+        assert pairing_links.served_versions(sock) == {4, 6}
+        port = sock.getsockname()[1]
+        for address in ("127.0.0.1", "::1"):
+            with socket.create_connection((address, port), timeout=5):
+                pass
 
 
 @pytest.mark.parametrize(

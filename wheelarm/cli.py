@@ -242,8 +242,12 @@ def _load(args: argparse.Namespace) -> Config:
 def _listen(host: str, port: int) -> socket.socket:
     """The server's socket, bound before any driver starts: a busy port must touch no device."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    # "::" means every address: IPv4 ones too (create_server would make it IPv6-only).
+    dualstack = host == "::" and socket.has_dualstack_ipv6()
     try:
-        return socket.create_server((host, port), family=family, backlog=128)
+        return socket.create_server(
+            (host, port), family=family, backlog=128, dualstack_ipv6=dualstack
+        )
     except OSError as exc:
         if exc.errno == errno.EADDRINUSE:
             raise StartupError(
