@@ -4,14 +4,27 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import http.client
+import math
+import resource
+import select
 import socket
-from collections.abc import AsyncIterator
+import threading
+import time
+from collections.abc import AsyncIterator, Iterator
+from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
 from tests.web.conftest import TOKEN, _config
 from wheelarm.app import App
+from wheelarm.bench.load import client_address
+from wheelarm.bench.realtime import TOKEN as REALTIME_TOKEN
+from wheelarm.bench.realtime import ApiClient, ChildProcess, served_app
+from wheelarm.bench.task import PreparedTrial, prepare_trial
 from wheelarm.clock import LockstepClock
+from wheelarm.config import load_config
 from wheelarm.web.connections import ConnectionGuard, GuardedSockSite
 from wheelarm.web.rate_limits import LIMITS, RateLimits
 from wheelarm.web.server import create_web_app, make_runner
@@ -94,3 +107,246 @@ def test_a_crowd_polling_buttons_cannot_starve_the_controller() -> None:
     # The crowd has spent the shared allowance: a newcomer waits, the controller does not.
     assert not limits.allow("10.0.1.99", "/api/buttons", controller=False)
     assert limits.allow("10.0.0.7", "/api/buttons", controller=True)
+
+
+# --- On the wall clock: ``wheelarm run`` as a user starts it, a crowd of strangers around it. ---
+
+CONFIG = Path(__file__).resolve().parents[2] / "config.yaml"
+SEED = 1
+STRANGERS = 300
+VIEWERS = 20
+MIN_RATE_HZ = 45.0  # the control loop's rate (50 Hz configured) the press must keep
+STATUS_LIMIT_S = 5.0  # the phone's GUI gives up on a status answer later than this
+PRESS_LIMIT_S = 90.0
+FILE_LIMIT = 1024  # deploy/wheelarm.service's LimitNOFILE, for the app's process
+
+
+class Strangers:
+    """``count`` unauthenticated connections, each from a loopback address of its own: half of
+    them silent, half stopped in the middle of a request head. Whichever the server closes is
+    opened again at once, so ``count`` are held open all along."""
+
+    def __init__(self, port: int, count: int) -> None:
+        self.port, self.count = port, count
+        self.socks: dict[int, socket.socket] = {}
+        self.reopened = 0
+        self.failed = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="strangers", daemon=True)
+
+    def _open(self, index: int) -> None:
+        sock = socket.socket()
+        sock.setblocking(True)
+        sock.settimeout(5.0)
+        try:
+            sock.bind((client_address(100 + index), 0))
+            sock.connect((HOST, self.port))
+            if index % 2:
+                sock.sendall(b"GET /api/status HTTP/1.1\r\nHost: x\r\nX-Slow: ")
+        except OSError:
+            self.failed += 1
+            sock.close()
+            return
+        sock.setblocking(False)
+        self.socks[index] = sock
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            closed = [i for i in range(self.count) if i not in self.socks]
+            ready = select.select(list(self.socks.values()), [], [], 0.2)[0]
+            for i, sock in list(self.socks.items()):
+                if sock in ready:  # data or EOF: the server let it go
+                    sock.close()
+                    del self.socks[i]
+                    closed.append(i)
+            for i in closed:
+                if self._stop.is_set():
+                    break
+                self._open(i)
+                self.reopened += 1
+            self._stop.wait(0.1)
+
+    def __enter__(self) -> Strangers:
+        for i in range(self.count):
+            self._open(i)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=15)
+        for sock in self.socks.values():
+            sock.close()
+
+
+class Viewers:
+    """``count`` paired phones that do not control the arm, each of its own address, asking
+    for ``/api/buttons`` as fast as the server answers them."""
+
+    def __init__(self, port: int, count: int) -> None:
+        self.port = port
+        self.answered = 0
+        self.throttled = 0
+        self.not_ready = 0
+        self.errors: dict[str, int] = {}
+        self._stop = threading.Event()
+        self._threads = [
+            threading.Thread(target=self._run, args=(i,), daemon=True) for i in range(count)
+        ]
+
+    def _run(self, index: int) -> None:
+        conn = None
+        while not self._stop.is_set():
+            try:
+                if conn is None:
+                    conn = http.client.HTTPConnection(
+                        HOST, self.port, timeout=10, source_address=(client_address(60 + index), 0)
+                    )
+                auth = {"Authorization": f"Bearer {REALTIME_TOKEN}"}
+                conn.request("GET", "/api/buttons", headers=auth)
+                answer = conn.getresponse()
+                body = answer.read()
+                if answer.status == 200:
+                    self.answered += 1
+                elif answer.status == 429:
+                    self.throttled += 1
+                elif answer.status == 503 and b"no camera image yet" in body:
+                    self.not_ready += 1  # the app just started: its first frame is on its way
+                else:
+                    self._error(f"{answer.status} {body[:120]!r}")
+            except OSError as exc:
+                self._error(type(exc).__name__)
+                if conn is not None:
+                    conn.close()
+                conn = None
+        if conn is not None:
+            conn.close()
+
+    def _error(self, kind: str) -> None:
+        self.errors[kind] = self.errors.get(kind, 0) + 1
+
+    def __enter__(self) -> Viewers:
+        for thread in self._threads:
+            thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout=15)
+
+
+@dataclass
+class Press:
+    outcome: str | None
+    reason: str
+    rates_hz: list[float]
+    status_s: list[float]
+    overruns: int | None
+
+
+def press_on_the_wall_clock(api: ApiClient, prepared: PreparedTrial) -> Press:
+    """The paired phone touches a visible button, then asks for the status every 0.25 s, as
+    its GUI does, until the press has ended."""
+    deadline_s = time.monotonic() + 60.0
+    while True:
+        truth = api.get("/api/sim/truth")
+        status = api.get("/api/status")
+        visible = [i for i in prepared.targets if truth["buttons"][i]["pixel"] is not None]
+        if status["frame_seq"] is not None and status["powered"] and visible:
+            break
+        assert time.monotonic() < deadline_s, "no frame with the button in view"
+        time.sleep(0.25)
+    time.sleep(1.0)  # the sensors fill, as in the bench
+    truth = api.get("/api/sim/truth")
+    pixel = truth["buttons"][visible[0]]["pixel"]
+    body = {"x": pixel[0], "y": pixel[1], "frame_seq": truth["frame_seq"]}
+    code, reply = api.call("POST", "/api/target", body)
+    assert code == 202, reply
+    rates: list[float] = []
+    latencies: list[float] = []
+    touched_s = time.monotonic()
+    while time.monotonic() - touched_s < PRESS_LIMIT_S:
+        time.sleep(0.25)
+        asked_s = time.monotonic()
+        status = api.get("/api/status")
+        latencies.append(time.monotonic() - asked_s)
+        rate = (status.get("motion") or {}).get("rate_hz")
+        if rate is not None and math.isfinite(rate):
+            rates.append(float(rate))
+        last = status["last_task"]
+        if last is not None and status["state"] in ("done", "aborted", "stopped", "fault"):
+            return Press(
+                last.get("outcome"),
+                str(last.get("reason", "")),
+                rates,
+                latencies,
+                (status.get("motion") or {}).get("overruns"),
+            )
+    api.call("POST", "/api/stop", {})
+    return Press(None, "timed out", rates, latencies, None)
+
+
+@contextlib.contextmanager
+def wheelarm_run() -> Iterator[tuple[ApiClient, ChildProcess, PreparedTrial]]:
+    """``wheelarm run`` on the simulator (its world inside, as a plain start), open files
+    limited as the systemd unit limits them."""
+    config = load_config(CONFIG)
+    prepared = prepare_trial(config, SEED)
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    resource.setrlimit(resource.RLIMIT_NOFILE, (min(FILE_LIMIT, hard), hard))
+    try:
+        served = served_app(str(CONFIG), [], SEED, prepared, None, world_in_app=True)
+        with served as (api, app, _):
+            resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+            yield api, app, prepared
+    finally:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+
+
+def assert_clean_log(app: ChildProcess) -> None:
+    log = "".join(app.lines)
+    assert "Traceback" not in log, log[-3000:]
+    assert REALTIME_TOKEN not in log
+
+
+@pytest.mark.slow
+def test_300_idle_and_half_sent_strangers_while_the_paired_phone_presses() -> None:
+    with wheelarm_run() as (api, app, prepared):
+        port = int(api.base.rsplit(":", 1)[1])
+        with Strangers(port, STRANGERS) as strangers:
+            time.sleep(2.0)  # all of them connected, the server's caps at work
+            press = press_on_the_wall_clock(api, prepared)
+            held = len(strangers.socks)
+        summary = (
+            f"{press.outcome} ({press.reason}); rate_hz min {min(press.rates_hz, default=0):.1f}"
+            f" mean {sum(press.rates_hz) / max(1, len(press.rates_hz)):.1f}; status max"
+            f" {max(press.status_s, default=0):.3f} s over {len(press.status_s)}; overruns"
+            f" {press.overruns}; strangers held {held}, reopened {strangers.reopened},"
+            f" failed {strangers.failed}; app log {sum(map(len, app.lines))} bytes"
+        )
+        print(summary)
+        assert press.outcome == "done", summary
+        assert held >= STRANGERS - 10, summary  # the crowd was there all along
+        assert press.status_s and max(press.status_s) < STATUS_LIMIT_S, summary
+        assert min(press.rates_hz) >= MIN_RATE_HZ, summary
+    assert_clean_log(app)
+
+
+@pytest.mark.slow
+def test_20_view_only_phones_polling_buttons_flat_out_do_not_stop_a_press() -> None:
+    with wheelarm_run() as (api, app, prepared):
+        port = int(api.base.rsplit(":", 1)[1])
+        with Viewers(port, VIEWERS) as viewers:
+            press = press_on_the_wall_clock(api, prepared)
+        summary = (
+            f"{press.outcome} ({press.reason}); rate_hz min {min(press.rates_hz, default=0):.1f};"
+            f" buttons answered {viewers.answered}, throttled {viewers.throttled}, before the first"
+            f" frame {viewers.not_ready},"
+            f" errors {viewers.errors}; app log {sum(map(len, app.lines))} bytes"
+        )
+        print(summary)
+        assert press.outcome == "done", summary
+        assert viewers.answered > 0 and viewers.throttled > 0, summary  # flat out, and limited
+        assert not viewers.errors, summary
+    assert_clean_log(app)
