@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import http.client
+import logging
 import math
+import os
 import resource
 import select
 import socket
+import sys
 import threading
 import time
 from collections.abc import AsyncIterator, Iterator
@@ -20,11 +24,12 @@ import pytest
 from tests.web.conftest import TOKEN, _config
 from wheelarm.app import App
 from wheelarm.bench.load import client_address
+from wheelarm.bench.realtime import SERVING, ApiClient, ChildProcess, served_app
 from wheelarm.bench.realtime import TOKEN as REALTIME_TOKEN
-from wheelarm.bench.realtime import ApiClient, ChildProcess, served_app
 from wheelarm.bench.task import PreparedTrial, prepare_trial
 from wheelarm.clock import LockstepClock
 from wheelarm.config import load_config
+from wheelarm.web import connections
 from wheelarm.web.connections import ConnectionGuard, GuardedSockSite
 from wheelarm.web.rate_limits import LIMITS, RateLimits
 from wheelarm.web.server import create_web_app, make_runner
@@ -124,7 +129,7 @@ FILE_LIMIT = 1024  # deploy/wheelarm.service's LimitNOFILE, for the app's proces
 class Strangers:
     """``count`` unauthenticated connections, each from a loopback address of its own: half of
     them silent, half stopped in the middle of a request head. Whichever the server closes is
-    opened again at once, so ``count`` are held open all along."""
+    opened again at once, so ``count`` are held open all along (``socks``: those open now)."""
 
     def __init__(self, port: int, count: int) -> None:
         self.port, self.count = port, count
@@ -167,9 +172,7 @@ class Strangers:
             self._stop.wait(0.1)
 
     def __enter__(self) -> Strangers:
-        for i in range(self.count):
-            self._open(i)
-        self._thread.start()
+        self._thread.start()  # it opens them all, then keeps them open
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -350,3 +353,96 @@ def test_20_view_only_phones_polling_buttons_flat_out_do_not_stop_a_press() -> N
         assert viewers.answered > 0 and viewers.throttled > 0, summary  # flat out, and limited
         assert not viewers.errors, summary
     assert_clean_log(app)
+
+
+@pytest.mark.slow
+def test_under_a_low_file_limit_the_phone_is_served_and_the_accept_loop_logs_little() -> None:
+    # Tighter than the issue's Pi (256 open files): 128, for an app that holds about 90 itself.
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    resource.setrlimit(resource.RLIMIT_NOFILE, (128, hard))
+    try:
+        app = ChildProcess(
+            [
+                *(
+                    sys.executable,
+                    "-m",
+                    "wheelarm.cli",
+                    "run",
+                    "--config",
+                    str(CONFIG),
+                    "--host",
+                    HOST,
+                    "--port",
+                    "0",
+                ),
+                *("--set", f"web.token={REALTIME_TOKEN}", "--set", "sim.clock=realtime"),
+            ],
+            cwd=CONFIG.parent,
+        )
+    finally:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+    try:
+        port = int(app.wait_for(SERVING, 120.0, "wheelarm run").group(1))
+        # The phone's GUI keeps its connection (a browser does): once paired, never dropped.
+        phone = http.client.HTTPConnection(HOST, port, timeout=STATUS_LIMIT_S)
+        auth = {"Authorization": f"Bearer {REALTIME_TOKEN}"}
+        latencies: list[float] = []
+        started_s = time.monotonic()
+        with Strangers(port, STRANGERS) as strangers:
+            deadline_s = time.monotonic() + 12.0  # past the idle timeout: both ways of closing
+            while time.monotonic() < deadline_s:
+                asked_s = time.monotonic()
+                phone.request("GET", "/api/status", headers=auth)
+                answer = phone.getresponse()
+                assert answer.status == 200 and answer.read()
+                latencies.append(time.monotonic() - asked_s)
+                time.sleep(0.25)
+            held = len(strangers.socks)
+        phone.close()
+        files = len(os.listdir(f"/proc/{app.proc.pid}/fd"))
+    finally:
+        app.stop()
+    elapsed_s = time.monotonic() - started_s
+    log = "".join(line for line in app.lines if "aiohttp.access" not in line)
+    accept_lines = [line for line in log.splitlines() if "accept" in line]
+    print(
+        f"status max {max(latencies):.3f} s over {len(latencies)}; strangers held {held},"
+        f" reopened {strangers.reopened}, failed {strangers.failed}; app files {files};"
+        f" log {len(log)} bytes, {len(accept_lines)} lines of the accept loop in {elapsed_s:.0f} s"
+    )
+    assert max(latencies) < 1.0, latencies
+    # When the table does fill (the app's own files come and go), one line per interval.
+    assert len(accept_lines) <= elapsed_s / connections.ACCEPT_LOG_INTERVAL_S + 1, accept_lines
+    assert "open-file limit 128, below the 512 wanted" in log, log
+    assert "Traceback" not in log, log[-3000:]
+
+
+def test_the_accept_loops_errors_are_one_line_per_interval(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    now = [100.0]
+    monkeypatch.setattr(connections.time, "monotonic", lambda: now[0])
+    loop = asyncio.new_event_loop()
+    try:
+        handler = connections.AcceptErrorLog(None)
+        loop.set_exception_handler(handler)
+        full = OSError(errno.EMFILE, "Too many open files")
+        context = {"message": connections.ACCEPT_OUT_OF_FILES, "exception": full}
+        with caplog.at_level(logging.INFO):
+            for _ in range(500):  # what one second of a crowd at a full file table makes
+                loop.call_exception_handler(dict(context))
+            now[0] += connections.ACCEPT_LOG_INTERVAL_S / 2
+            for _ in range(500):
+                loop.call_exception_handler(dict(context))
+            now[0] += connections.ACCEPT_LOG_INTERVAL_S
+            loop.call_exception_handler(dict(context))
+            # Another error of the loop's is not the accept loop's: it is logged as before.
+            loop.call_exception_handler({"message": "something else"})
+    finally:
+        loop.close()
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 3, lines
+    assert "Too many open files" in lines[0] and "(1 times" in lines[0]
+    assert "(1000 times since the last such line)" in lines[1]
+    assert lines[2] == "something else"
+    assert all(r.exc_info is None for r in caplog.records[:2])

@@ -5,11 +5,16 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import math
+import resource
+import time
 from collections.abc import Callable
 from typing import Any
 
 from aiohttp import web
 from aiohttp.web_protocol import RequestHandler
+
+from wheelarm.web.log_guard import REPEAT_KEY
 
 log = logging.getLogger(__name__)
 
@@ -21,6 +26,50 @@ MAX_CONNECTIONS = 200
 MAX_PER_ADDRESS = 32  # a phone opens a handful; the rest of a crowd behind one NAT waits
 # deploy/wheelarm.service's LimitNOFILE is sized to MAX_CONNECTIONS plus what the app itself
 # holds open (devices, thread pipes, the world socket, logs), with room to spare.
+# Below this open-file limit the app says so at start (MAX_CONNECTIONS, the app's own hundred
+# or so, and room): the accept loop may then find the file table full.
+FILES_WANTED = 512
+ACCEPT_OUT_OF_FILES = "socket.accept() out of system resource"  # asyncio's words
+ACCEPT_LOG_INTERVAL_S = 10.0  # the accept loop's errors: one line per interval at most
+
+
+def file_limit() -> float:
+    soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
+    return math.inf if soft == resource.RLIM_INFINITY else float(soft)
+
+
+class AcceptErrorLog:
+    """The loop's exception handler for the accept loop's errors: asyncio reports a full file
+    table once per waiting connection and attempt; this says so once per interval, with a
+    count, and hands every other error on."""
+
+    def __init__(self, previous: Callable[..., object] | None) -> None:
+        self.previous = previous
+        self.unlogged = 0
+        self.logged_s = -ACCEPT_LOG_INTERVAL_S
+
+    def __call__(self, loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
+        # Each failed accept also schedules a retry; those left when the server closes fail on
+        # its closed socket (ValueError): the same trouble, not another.
+        retry = "_start_serving" in repr(context.get("handle"))
+        if context.get("message") != ACCEPT_OUT_OF_FILES and not retry:
+            if self.previous is not None:
+                self.previous(loop, context)
+            else:
+                loop.default_exception_handler(context)
+            return
+        self.unlogged += 1
+        now_s = time.monotonic()
+        if retry or now_s - self.logged_s < ACCEPT_LOG_INTERVAL_S:
+            return
+        error = context.get("exception")
+        log.error(
+            "cannot accept connections: %s (%d times since the last such line); they wait",
+            error if error is not None else context.get("message"),
+            self.unlogged,
+        )
+        self.unlogged = 0
+        self.logged_s = now_s
 
 
 class ConnectionGuard:
@@ -30,6 +79,13 @@ class ConnectionGuard:
         self, max_connections: int = MAX_CONNECTIONS, max_per_address: int = MAX_PER_ADDRESS
     ) -> None:
         self.max_connections = max_connections
+        limit = file_limit()
+        if limit < FILES_WANTED:
+            log.warning(
+                "open-file limit %d, below the %d wanted: connections may wait; raise LimitNOFILE",
+                limit,
+                FILES_WANTED,
+            )
         self.max_per_address = max_per_address
         self.open: dict[GuardedRequestHandler, str] = {}  # oldest first
         self.refused = 0
@@ -58,8 +114,13 @@ class ConnectionGuard:
 
     def _refuse(self, address: str, where: str) -> bool:
         self.refused += 1
-        # One line per interval at most: the log guard limits the repeats of this message.
-        log.warning("refusing connections from %s: too many open %s", address, where)
+        # A few lines per interval at most: the log guard limits the repeats of this kind.
+        log.warning(
+            "refusing connections from %s: too many open %s",
+            address,
+            where,
+            extra={REPEAT_KEY: "connection refused"},
+        )
         return False
 
     def factory(self, server: web.Server) -> Callable[[], GuardedRequestHandler]:
@@ -138,6 +199,10 @@ class GuardedSockSite(web.SockSite):
         server = self._runner.server
         assert isinstance(server, web.Server)
         loop = asyncio.get_running_loop()
+        # Kept after the site stops: the retries of failed accepts may fire later still.
+        handler = loop.get_exception_handler()
+        if not isinstance(handler, AcceptErrorLog):
+            loop.set_exception_handler(AcceptErrorLog(handler))
         self._server = await loop.create_server(
             self.guard.factory(server), sock=self._sock, backlog=self._backlog
         )
