@@ -446,3 +446,11 @@ def test_the_accept_loops_errors_are_one_line_per_interval(
     assert "(1000 times since the last such line)" in lines[1]
     assert lines[2] == "something else"
     assert all(r.exc_info is None for r in caplog.records[:2])
+
+
+def test_the_units_file_limit_fits_the_connection_caps() -> None:
+    unit = (CONFIG.parent / "deploy" / "wheelarm.service").read_text()
+    limits = [
+        int(line.split("=", 1)[1]) for line in unit.splitlines() if line.startswith("LimitNOFILE=")
+    ]
+    assert limits and limits[0] >= connections.FILES_WANTED > connections.MAX_CONNECTIONS

@@ -13,6 +13,7 @@ import socket
 import urllib.parse
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 from aiohttp import ClientSession
@@ -510,3 +511,21 @@ async def test_404_405_413_and_parse_errors_answer_the_api_json(served: Served) 
         assert statuses(head) == [status], reply[:300]
         assert b"application/json" in head, head
         assert body.startswith(b'{"error": "'), body[:200]
+
+
+def test_the_pi_caps_the_journal_that_keeps_the_log_and_rotates_it() -> None:
+    # On the Pi the app's lines go to the journal (the unit's stdout): its size is capped.
+    deploy = Path(__file__).resolve().parents[2] / "deploy"
+    conf = dict(
+        line.split("=", 1)
+        for line in (deploy / "journald-wheelarm.conf").read_text().splitlines()
+        if "=" in line and not line.startswith("#")
+    )
+    megabytes = {key: int(value.rstrip("M")) for key, value in conf.items() if value.endswith("M")}
+    assert 0 < megabytes["SystemMaxFileSize"] < megabytes["SystemMaxUse"] <= 256  # rotates
+    assert 0 < megabytes["RuntimeMaxUse"] <= 64
+    install = (deploy / "install-pi.sh").read_text()
+    assert 'deploy/journald-wheelarm.conf" /etc/systemd/journald.conf.d/' in install
+    unit = (deploy / "wheelarm.service").read_text()
+    assert "LogRateLimitIntervalSec=" in unit and "LogRateLimitBurst=" in unit
+    assert "StandardOutput=file" not in unit  # no file of its own, outside the journal's cap
