@@ -126,7 +126,7 @@ def test_the_walk_finds_the_reasons_it_should() -> None:
         "cancelled by the user",
         "stopped by the user",
         "could not build a 3D view",
-        "could not get the finger in front of the button",
+        "could not reach the button in",
     ):
         assert known in texts, known
 

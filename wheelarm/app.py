@@ -251,7 +251,7 @@ class App:
         if self.task is not None:
             self.task.halted(
                 f"the arm stopped because {reason}: check that part and its cable, then tap "
-                "the button again; restart wheelarm if it happens again"
+                "the button again"
             )
         self.halt(reason)
         self.warning = reason

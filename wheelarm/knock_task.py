@@ -147,9 +147,8 @@ class KnockTask(PressTask):
             )
             if status.move_done and not late_touch:
                 raise TaskAbort(
-                    f"no contact within {reach_m * 100:.1f} cm: the surface is not where the "
-                    "distance sensor put it, or the finger sensor does not respond; point the "
-                    "camera straight at the surface and try again, or check the finger sensor"
+                    f"no contact within {reach_m * 100:.1f} cm: the surface is further than it "
+                    "looked, or the finger sensor failed; try again facing it"
                 )
 
     # pieces --------------------------------------------------------------------------------

@@ -443,13 +443,11 @@ class PressTask:
         elapsed_s = budget.elapsed_s(now_s)
         if elapsed_s > budget.max_s:
             return (
-                f"could not get the finger in front of the button within {elapsed_s:.0f} s "
-                "(the approach ran out of time; the computer was busy): close other programs "
-                "or the video on other phones, and try again"
+                f"could not reach the button in {elapsed_s:.0f} s, as the computer was busy: "
+                "close other programs or other phones' video and try again"
             )
         return (
-            f"could not get the finger in front of the button within {elapsed_s:.0f} s "
-            "(the approach ran out of time): move the arm so that the button is straight "
+            f"could not reach the button in {elapsed_s:.0f} s: move the arm so it is straight "
             "ahead, 20–50 cm away, and try again"
         )
 
@@ -523,8 +521,8 @@ class PressTask:
             if status.move_done and status.touched_at_m is not None:
                 raise TaskAbort(
                     f"the button did not give way: {self.cfg.press_force_n:.0f} N not reached "
-                    f"{self.cfg.press_travel_m * 1000:.0f} mm after touching it; check that it "
-                    "is a push button, then tap it again"
+                    f"{self.cfg.press_travel_m * 1000:.0f} mm after the touch; check that it is "
+                    "a push button and tap it again"
                 )
             if status.move_done and done_since_s is None:
                 done_since_s = self.io.clock.now()
@@ -605,9 +603,8 @@ class PressTask:
             log.warning("no touch sensed with the sonar %.1f mm from the panel", 1000 * gap_m)
             return SENSOR_SILENT
         return (
-            f"no contact within {reach_m * 100:.1f} cm: the button is not where it looked, "
-            "or the finger sensor does not respond; tap the button again from straight in "
-            "front of it, or check the finger sensor's cable"
+            f"no contact within {reach_m * 100:.1f} cm: the button is not where it looked, or "
+            "the finger sensor failed; try again facing it"
         )
 
     def coast_s(self) -> float:
@@ -633,8 +630,7 @@ class PressTask:
             if weak.update(self._force_n(reading), self.io.clock.now()):
                 raise TaskAbort(
                     f"the force fell below {self.cfg.press_force_n:.0f} N while holding: the "
-                    "finger slipped off the button, or the finger sensor stopped responding; tap "
-                    "the button again, or check the sensor if it happens again"
+                    "finger slipped or its sensor failed; tap the button again"
                 )
 
     def _note_force(self) -> ContactReading | None:
@@ -768,19 +764,18 @@ class PressTask:
         ready = self.io.vision.readiness()
         if fps < SLOW_VISION_FPS:
             return (
-                f"could not build a 3D view of the panel: the computer is too slow (the vision "
-                f"ran at {fps:.0f} frames/s); close other programs and try again"
+                f"could not build a 3D view of the panel: the computer is too slow ({fps:.0f} "
+                "frames/s); close other programs and try again"
             )
         if ready.map_good and not ready.scale_converged:
             if self._sonar_silent():
                 return (
-                    "could not measure the distance to the panel: the distance sensor gets "
-                    "no echo; check that nothing covers it and try again"
+                    "could not measure the distance to the panel: no echo from it; check that "
+                    "nothing covers the sensor and try again"
                 )
             return (
-                "could not measure the distance to the panel: the vision could pair only "
-                f"{ready.scale_samples} sonar readings with its views (it ran at "
-                f"{fps:.0f} frames/s); keep the panel in view and try again"
+                f"could not measure the distance to the panel ({ready.scale_samples} sonar "
+                "readings fit): keep the panel in view and try again"
             )
         if ready.map_good and not self._target_fresh():
             return (
@@ -788,8 +783,8 @@ class PressTask:
                 "it again"
             )
         return (
-            "could not build a 3D view of the panel: move the arm so the button is "
-            "in the middle of the view, 20–50 cm away, and try again"
+            "could not build a 3D view of the panel: move the arm so the button is in the "
+            "middle, 20–50 cm away, and try again"
         )
 
     def _check_stop_or_cancel(self) -> None:
