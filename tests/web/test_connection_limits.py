@@ -15,11 +15,12 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from aiohttp.test_utils import TestClient
 
 from tests.web.conftest import TOKEN, _config
 from wheelarm.app import App
@@ -31,7 +32,7 @@ from wheelarm.clock import LockstepClock
 from wheelarm.config import load_config
 from wheelarm.web import connections
 from wheelarm.web.connections import ConnectionGuard, GuardedSockSite
-from wheelarm.web.rate_limits import LIMITS, RateLimits
+from wheelarm.web.rate_limits import LIMITS, REFUSAL_DELAY_S, RateLimits
 from wheelarm.web.server import create_web_app, make_runner
 
 HOST = "127.0.0.1"
@@ -454,3 +455,24 @@ def test_the_units_file_limit_fits_the_connection_caps() -> None:
         int(line.split("=", 1)[1]) for line in unit.splitlines() if line.startswith("LimitNOFILE=")
     ]
     assert limits and limits[0] >= connections.FILES_WANTED > connections.MAX_CONNECTIONS
+
+
+async def test_a_caller_asking_again_at_once_waits_for_its_429(
+    aiohttp_client: Callable[..., Awaitable[TestClient]],
+) -> None:
+    app = App(_config().model_copy(deep=True), clock=LockstepClock(), token=TOKEN)
+    client = await aiohttp_client(create_web_app(app))  # the rates as wheelarm run has them
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    limit = dict(LIMITS)["/api/status"]
+    assert limit is not None
+    for _ in range(int(limit.burst)):
+        assert (await client.get("/api/status", headers=auth)).status == 200
+    asked_s = time.monotonic()
+    refused = await client.get("/api/status", headers=auth)
+    waited_s = time.monotonic() - asked_s
+    assert refused.status == 429 and refused.headers["Retry-After"] == "1"
+    assert waited_s >= REFUSAL_DELAY_S
+    # STOP has no rate: never refused, never kept waiting.
+    asked_s = time.monotonic()
+    assert (await client.post("/api/stop", json={}, headers=auth)).status == 200
+    assert time.monotonic() - asked_s < REFUSAL_DELAY_S

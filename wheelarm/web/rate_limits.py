@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 import time
 from collections.abc import Awaitable, Callable
@@ -41,6 +42,9 @@ LIMITS: tuple[tuple[str, Limit | None], ...] = (
     ("/", Limit(50.0, 100.0)),
 )
 TOO_MANY = "too many requests: slow down"
+# A refused caller that asks again at once waits this long for its 429 (the controller never
+# does): a client polling flat out then costs the loop two answers a second, not hundreds.
+REFUSAL_DELAY_S = 0.5
 
 
 class Bucket:
@@ -89,7 +93,10 @@ def make_rate_limit_middleware(limits: RateLimits, is_controller: IsController) 
     @web.middleware
     async def rate_limit(request: web.Request, handler: Handler) -> web.StreamResponse:
         address = request.remote or "?"
-        if not limits.allow(address, request.path, is_controller(request)):
+        controller = is_controller(request)
+        if not limits.allow(address, request.path, controller):
+            if not controller:
+                await asyncio.sleep(REFUSAL_DELAY_S)
             return refusal(TOO_MANY, 429, {"Retry-After": "1"})
         return await handler(request)
 
