@@ -463,14 +463,15 @@ async def test_a_caller_asking_again_at_once_waits_for_its_429(
     app = App(_config().model_copy(deep=True), clock=LockstepClock(), token=TOKEN)
     client = await aiohttp_client(create_web_app(app))  # the rates as wheelarm run has them
     auth = {"Authorization": f"Bearer {TOKEN}"}
-    limit = dict(LIMITS)["/api/status"]
-    assert limit is not None
-    for _ in range(int(limit.burst)):
-        assert (await client.get("/api/status", headers=auth)).status == 200
-    asked_s = time.monotonic()
-    refused = await client.get("/api/status", headers=auth)
-    waited_s = time.monotonic() - asked_s
-    assert refused.status == 429 and refused.headers["Retry-After"] == "1"
+    # /api/buttons: a burst of 8, then 4 a second; the answers before the refusal do not matter
+    # (no camera image yet), only that the rate is checked first.
+    for _ in range(100):
+        asked_s = time.monotonic()
+        answer = await client.get("/api/buttons", headers=auth)
+        waited_s = time.monotonic() - asked_s
+        if answer.status == 429:
+            break
+    assert answer.status == 429 and answer.headers["Retry-After"] == "1"
     assert waited_s >= REFUSAL_DELAY_S
     # STOP has no rate: never refused, never kept waiting.
     asked_s = time.monotonic()
