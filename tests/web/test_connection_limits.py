@@ -124,16 +124,18 @@ VIEWERS = 20
 MIN_RATE_HZ = 45.0  # the control loop's rate (50 Hz configured) the press must keep
 STATUS_LIMIT_S = 5.0  # the phone's GUI gives up on a status answer later than this
 PRESS_LIMIT_S = 90.0
+REOPEN_PERIOD_S = 1.0  # how soon the strangers reopen what the server closed
 FILE_LIMIT = 1024  # deploy/wheelarm.service's LimitNOFILE, for the app's process
 
 
 class Strangers:
     """``count`` unauthenticated connections, each from a loopback address of its own: half of
     them silent, half stopped in the middle of a request head. Whichever the server closes is
-    opened again at once, so ``count`` are held open all along (``socks``: those open now)."""
+    opened again within ``period_s`` (as a slow-loris tool tops its sockets up), so ``count``
+    are held open all along (``socks``: those open now)."""
 
-    def __init__(self, port: int, count: int) -> None:
-        self.port, self.count = port, count
+    def __init__(self, port: int, count: int, period_s: float = REOPEN_PERIOD_S) -> None:
+        self.port, self.count, self.period_s = port, count, period_s
         self.socks: dict[int, socket.socket] = {}
         self.reopened = 0
         self.failed = 0
@@ -159,7 +161,7 @@ class Strangers:
     def _run(self) -> None:
         while not self._stop.is_set():
             closed = [i for i in range(self.count) if i not in self.socks]
-            ready = select.select(list(self.socks.values()), [], [], 0.2)[0]
+            ready = select.select(list(self.socks.values()), [], [], 0.0)[0]
             for i, sock in list(self.socks.items()):
                 if sock in ready:  # data or EOF: the server let it go
                     sock.close()
@@ -170,7 +172,7 @@ class Strangers:
                     break
                 self._open(i)
                 self.reopened += 1
-            self._stop.wait(0.1)
+            self._stop.wait(self.period_s)
 
     def __enter__(self) -> Strangers:
         self._thread.start()  # it opens them all, then keeps them open
