@@ -10,7 +10,15 @@ import { PictureGestures } from "./picture_gestures.js";
 import { PowerOffQuestion } from "./power_question.js";
 import { DWELL_CHOICES_S, Scanning } from "./scanning.js";
 import { SpeedChoice } from "./speed.js";
-import { READY_WORDS, TASK_STATES, details, headline } from "./status.js";
+import {
+  READY_WORDS,
+  SteadyWords,
+  TASK_STATES,
+  details,
+  headline,
+  headlineGroup,
+  isPaced,
+} from "./status.js";
 import { LiveView, MAX_ZOOM } from "./video.js";
 
 const JOG_PERIOD_MS = 50; // 20 Hz while a stick is held; the server deadman is 0.3 s
@@ -21,6 +29,9 @@ const BUTTON_RADIUS_PX = 17; // a button's radius in the picture until the serve
 const PREVIEW_WAIT_MS = 2000; // no answer by then: offer the raw tap point (a later answer still counts)
 const POWER_WAIT_MS = 4000;
 const STATUS_STALE_MS = 2000;
+// After the arm said the press started, until its status shows the task: the status may still
+// say how the last one ended (or "Ready"), which would flash between "Starting" and the task.
+const STARTING_MS = 3000;
 const ENDED_STATES = new Set(["done", "aborted", "stopped"]);
 // What each action button asks the arm to do (docs/design.md §8.3): the names on the buttons.
 const ACTION_FIELDS = {
@@ -48,6 +59,8 @@ class Gui {
     this.token = token;
     this.status = null;
     this.statusAtMs = 0;
+    this.steady = new SteadyWords(); // the status words change only when the news does
+    this.startedAtMs = null; // when the arm said a press started, until its status shows it
     this.clientId = null;
     this.clientKey = null; // names this page on REST requests, so they count as its own
     this.controllerId = null;
@@ -146,6 +159,7 @@ class Gui {
           }
         }
         if (TASK_STATES.has(msg.state)) this.scanning.stop(); // the scan found its button
+        if (TASK_STATES.has(msg.state) || msg.state === "fault") this.startedAtMs = null;
         if (TASK_STATES.has(msg.state) && this.preview?.phase !== "asking") this.clearPreview();
         if (this.powerWanted !== null && msg.powered === this.powerWanted) {
           this.powerWanted = null;
@@ -165,6 +179,7 @@ class Gui {
       case "target_started":
         this.scanning.stop();
         this.clearPreview();
+        this.startedAtMs = performance.now();
         break;
       case "error":
         if (msg.command === "target" && this.quietAnswers > 0 && this.preview?.phase !== "starting") {
@@ -300,6 +315,7 @@ class Gui {
     this.releaseSticks();
     this.scanning.stop();
     this.clearPreview();
+    this.startedAtMs = null;
     this.question.close();
     this.conn.send({ type: "stop" });
     this.post("/api/stop", {}, true); // second path: the socket may be half dead
@@ -477,6 +493,7 @@ class Gui {
   choose(px, py, source = { seq: this.view.seq, frame: this.view.snapshot() }) {
     // A new choice: how the last press ended, and any notice about it, are old news now.
     this.outcomeSetAside = outcomeKey(this.status);
+    this.startedAtMs = null;
     this.notice.clear();
     const x = Math.round(px * 10) / 10;
     const y = Math.round(py * 10) / 10;
@@ -699,12 +716,17 @@ class Gui {
       $("status-details").replaceChildren();
       return;
     }
-    const main = fresh ? this.headline(s) : "No news from the arm: not connected.";
+    const now = performance.now();
+    const [words, group] = fresh
+      ? this.headline(s)
+      : ["No news from the arm: not connected.", "stale"];
+    // The live region hears only what got past the steadying: a change of what happens.
+    const main = this.steady.headline(words, group, now);
     setText($("status-main"), main);
     statusEl.classList.toggle("long", main.length > 70);
     statusEl.classList.toggle("fault", s.state === "fault" || Boolean(s.fault));
     statusEl.classList.toggle("stale", !fresh);
-    const facts = fresh ? details(s) : [];
+    const facts = fresh ? details(s, this.steady.sticky("paced", isPaced(s), now)) : [];
     const box = $("status-details");
     if (box.dataset.facts !== facts.join("|")) {
       box.dataset.facts = facts.join("|");
@@ -719,12 +741,23 @@ class Gui {
     }
   }
 
-  /** The server's words, unless this page knows better: a choice is open, or was made since. */
+  /**
+   * The server's words and their group (see status.js's headlineGroup), unless this page knows
+   * better: a choice is open, or was made since. The page's own words are its user's doing and
+   * show at once, each a group of its own.
+   */
   headline(s) {
-    if (TASK_STATES.has(s.state) || s.state === "fault" || s.powered === false) return headline(s);
+    const server = [headline(s), headlineGroup(s)];
+    if (TASK_STATES.has(s.state) || s.state === "fault" || s.powered === false) return server;
+    const own = this.ownWords(s);
+    return own === null ? server : [own, `page ${own}`];
+  }
+
+  ownWords(s) {
     const p = this.preview;
+    const starting = this.startedAtMs !== null && performance.now() - this.startedAtMs < STARTING_MS;
     if (p?.phase === "asking") return "Looking for the button you tapped…";
-    if (p?.phase === "starting") return "Starting the press…";
+    if (p?.phase === "starting" || starting) return "Starting the press…";
     if (p) {
       return p.snapped
         ? "The ring shows the button you chose."
@@ -732,7 +765,7 @@ class Gui {
     }
     if (this.scanning.active) return "Scanning: the white ring goes from button to button.";
     if (this.outcomeSetAside !== null && this.outcomeSetAside === outcomeKey(s)) return READY_WORDS;
-    return headline(s);
+    return null;
   }
 
   renderPower(s, fresh) {

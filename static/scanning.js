@@ -14,7 +14,7 @@ export function storedDwellS() {
 export class Scanning {
   /**
    * @param {{
-   *   list: () => Promise<{buttons: {x: number, y: number, radius_px: number}[],
+   *   list: () => Promise<{buttons: {x: number, y: number, radius_px: number, name?: string}[],
    *     frame_seq: number, frame: HTMLCanvasElement | null} | null>,
    *   offer: (button: {x: number, y: number, radius_px: number} | null) => void,
    *   say: (text: string) => void,
@@ -104,7 +104,17 @@ export class Scanning {
 
   show() {
     const n = this.buttons.length;
-    this.hooks.offer(this.buttons[this.index]);
-    this.hooks.say(`Button ${this.index + 1} of ${n}: Space or Enter chooses it.`);
+    const button = this.buttons[this.index];
+    this.hooks.offer(button);
+    this.hooks.say(`${offerWords(button, this.index, n)}: Space or Enter chooses it.`);
   }
+}
+
+/**
+ * The button on offer, by the name the server gives it (its place among the buttons found, as
+ * the done message names it), with the count to tell how far the scan has come.
+ */
+export function offerWords(button, index, n) {
+  const count = `${index + 1} of ${n}`;
+  return button.name ? `The button ${button.name} (${count})` : `Button ${count}`;
 }

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from aiohttp import WSMsgType, web
 
+from wheelarm.button_names import button_names
 from wheelarm.web.auth import WS_PROTOCOL, request_token
 
 STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
@@ -205,6 +206,9 @@ class ProtocolDouble:
         s.http.append(("buttons", dict(request.query)))
         ordered = sorted(s.buttons_px, key=lambda b: (b[1], b[0]))  # rows apart: reading order
         buttons = [{"x": x, "y": y, "radius_px": float(BUTTON_RADIUS_PX)} for x, y in ordered]
+        # As the server: each named by its place among the buttons found.
+        for button, name in zip(buttons, button_names(buttons), strict=True):
+            button["name"] = name
         body = {"frame_seq": s.seq, "width": s.width, "height": s.height, "buttons": buttons}
         return web.json_response(body)
 

@@ -85,7 +85,7 @@ def shoot(browser: Any, app: AppServer, name: str, viewport: dict[str, int], act
         phone.page.click("[data-testid=confirm]")
         phone.wait_attr("status", "data-state", "approaching", TASK_WAIT_MS)
         phone.page.wait_for_function(
-            "document.querySelector('[data-testid=status]').innerText.includes('Target tracked')"
+            "document.querySelector('[data-testid=status]').innerText.includes('cm away')"
         )
     if action == "failed":
         # The camera freezing mid-approach: the task gives up and says why and what to do.

@@ -93,7 +93,7 @@ def a_notice(phone: Phone, double: ProtocolDouble) -> None:
 def waiting_for_vision(phone: Phone, double: ProtocolDouble) -> None:
     double.s.state, double.s.camera_m = "approaching", [0.0, 0.01, 0.2]
     double.s.motion_mode, double.s.motion = "pbvs", "waiting_for_vision"
-    main_text_is(phone, "Waiting for the camera to catch up")
+    phone.page.get_by_text("Slowed by the camera").wait_for()
 
 
 def no_image(phone: Phone, double: ProtocolDouble) -> None:

@@ -536,39 +536,50 @@ def test_status_line_says_what_happens_in_plain_words(phone: Phone, double: Prot
     double.s.state, double.s.camera_m = "approaching", [0.01, -0.02, 0.22]
     phone.wait_attr("status", "data-state", "approaching")
     phone.page.wait_for_function(
-        "document.querySelector('[data-testid=status]').innerText.includes('Target 22 cm away')"
+        "document.querySelector('[data-testid=status]').innerText.includes('Button 22 cm away')"
     )
     text = phone.page.inner_text(status)
-    assert "Moving to the button" in text and "Target tracked" in text and "Map good" in text
-    assert "Scale sure (9 readings)" in text and "Force 0.0 N" in text
+    assert "Moving to the button" in text
+    # No jargon: a good map, a trusted scale and no force yet are no news once the arm moves.
+    for jargon in ("Map", "Scale", "Target", "Force"):
+        assert jargon not in text, text
+    double.s.state = "pressing"
+    _status_text(phone, "Force 0.0 N")
     double.s.state, double.s.camera_m = "done", None
-    double.s.last_task = {"outcome": "pressed", "reason": None, "duration_s": 14.2}
+    double.s.last_task = {"outcome": "done", "reason": None, "duration_s": 14.2}
     phone.wait_attr("status", "data-state", "done")
-    assert "Done: button pressed in 14 s" in phone.page.inner_text(status)
+    assert "Done: pressed the button in 14 s." in phone.page.inner_text(status)
+    double.s.state = "idle"
+    _status_text(phone, "Ready")
+    double.s.state = "done"
+    double.s.last_task = {
+        "outcome": "done",
+        "reason": None,
+        "duration_s": 46.4,
+        "button": "second from the top on the left",
+    }
+    main = _status_text(phone, "Done")
+    assert main == "Done: pressed the button second from the top on the left in 46 s."
     double.s.state, double.s.fault = "fault", "arm bus timeout"
     double.s.range_status = "no_echo"
     phone.wait_attr("status", "data-state", "fault")
-    phone.page.wait_for_function(
-        "document.querySelector('[data-testid=status]').innerText.includes('no echo')"
-    )
-    assert "Problem: arm bus timeout" in phone.page.inner_text(status)
+    assert "Problem: arm bus timeout" in _status_text(phone, "Problem")
     assert "fault" in (phone.attr("status", "class") or "")
 
 
 def test_scale_is_measuring_until_the_server_says_converged(
     phone: Phone, double: ProtocolDouble
 ) -> None:
+    double.s.state = "mapping"
     double.s.scale_samples, double.s.scale_converged = 3, False  # a value, not yet trusted
-    phone.page.wait_for_function(
-        "document.querySelector('[data-testid=status]').innerText"
-        ".includes('Scale measuring (3 readings)')"
-    )
-    assert "Scale sure" not in phone.page.inner_text("[data-testid=status]")
+    _status_text(phone, "Measuring distance: 3 readings")
+    assert "Distance measured" not in phone.page.inner_text("[data-testid=status]")
     double.s.scale_samples, double.s.scale_converged = 8, True
-    phone.page.wait_for_function(
-        "document.querySelector('[data-testid=status]').innerText"
-        ".includes('Scale sure (8 readings)')"
-    )
+    _status_text(phone, "Distance measured")
+    # Outside a press the map and its scale are no news at all.
+    double.s.state = "idle"
+    _status_text(phone, "Ready")
+    assert "Distance" not in phone.page.inner_text("[data-testid=status]")
 
 
 def _status_text(phone: Phone, fragment: str) -> str:
@@ -717,18 +728,21 @@ def test_the_status_says_when_the_arm_waits_instead_of_moving(
 ) -> None:
     double.s.state, double.s.camera_m = "approaching", [0.01, -0.02, 0.22]
     double.s.motion_mode, double.s.motion = "pbvs", "waiting_for_vision"
-    assert _status_text(phone, "catch up") == "Waiting for the camera to catch up…"
+    # The headline stays the step; the vision holding the arm back is one steady fact below.
+    assert _status_text(phone, "Slowed by the camera") == "Moving to the button…"
     double.s.motion, double.s.vision_fps = "slow_vision", 6.2
-    assert _status_text(phone, "slow") == "Vision is slow (6 frames/s): moving slowly…"
-    text = phone.page.inner_text("[data-testid=status]")
-    assert "Moving to the button" not in text and text.count("Vision is slow") == 1
-    # A computer too busy for the usual pace says so, steadily; the vision's rate moves below.
+    phone.wait_frames(5)
+    assert _status_text(phone, "Slowed by the camera") == "Moving to the button…"
+    double.s.motion = "ok"
+    phone.wait_frames(5)  # a cycle at the usual pace does not take the fact away at once
+    assert phone.page.inner_text("[data-testid=status]").count("Slowed by the camera") == 1
+    # A computer too busy for the usual pace says so, steadily, once that has held a moment.
     double.s.task = {"action": "press", "label": "Press", "knocked": 0, "busy": True}
     assert _status_text(phone, "busy") == "The computer is busy: going slowly…"
     double.s.motion = "waiting_for_vision"
-    assert _status_text(phone, "busy") == "The computer is busy: going slowly…"
-    status = phone.page.locator("[data-testid=status]")
-    status.get_by_text("Waiting for the camera to catch up").wait_for(timeout=5000)
+    phone.wait_frames(5)
+    assert phone.page.inner_text("#status-main") == "The computer is busy: going slowly…"
+    assert "Slowed by the camera" not in phone.page.inner_text("[data-testid=status]")
     double.s.task = None
     double.s.motion = "ok"
     assert _status_text(phone, "Moving") == "Moving to the button…"
@@ -736,10 +750,12 @@ def test_the_status_says_when_the_arm_waits_instead_of_moving(
     double.s.state, double.s.motion_mode, double.s.motion = "mapping", "guarded", "ok"
     double.s.range_status = "no_echo"
     assert _status_text(phone, "sensor") == "Waiting for the distance sensor: no echo…"
-    assert phone.page.inner_text("[data-testid=status]").count("no echo") == 1
+    assert phone.page.inner_text("[data-testid=status]").count("echo") == 1
     double.s.range_status = "ok"
     double.s.scale_samples, double.s.scale_converged = 2, False
     main = _status_text(phone, "measure the wall")
     assert main == "Waiting for the distance sensor to measure the wall…"
     double.s.scale_samples, double.s.scale_converged = 9, True
-    assert _status_text(phone, "Measuring") == "Measuring the wall…"
+    phone.page.wait_for_function(
+        "document.getElementById('status-main').textContent === 'Measuring the wall…'"
+    )

@@ -46,11 +46,12 @@ def test_switch_presses_alone_scan_choose_and_press_a_button(
     phone.page.keyboard.press("Space")
     phone.wait_attr("video", "data-highlight", "160 120")  # reading order: top left first
     assert phone.attr("scan", "aria-pressed") == "true"
-    assert scan_text(phone) == "Button 1 of 3: Space or Enter chooses it."
+    # Named as the done message names it: by its place among the buttons found.
+    assert scan_text(phone) == "The button at the top (1 of 3): Space or Enter chooses it."
     assert phone.page.is_hidden("[data-testid=joystick-translate]")  # the scan card instead
     assert phone.page.input_value("[data-testid=scan-dwell]") == DWELL_S
     phone.wait_attr("video", "data-highlight", "320 240")  # the dwell is up: the next one
-    assert scan_text(phone) == "Button 2 of 3: Space or Enter chooses it."
+    assert scan_text(phone) == "The button in the middle (2 of 3): Space or Enter chooses it."
 
     phone.wait_attr("video", "data-highlight", "480 360")
     phone.page.keyboard.press("Space")

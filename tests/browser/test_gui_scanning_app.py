@@ -3,6 +3,7 @@ simulator, chooses it, confirms it, and the simulated panel registers that butto
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -70,6 +71,16 @@ def test_tab_and_space_alone_scan_choose_and_press_a_button(
     assert float(np.hypot(button["pixel"][0] - chosen[0], button["pixel"][1] - chosen[1])) < 3.0
     assert asked["confirm"] is False and "snap_radius_px" in asked
     assert phone.page.is_visible("[data-testid=confirm-crop]")
+    # The scan named the button it offered by its place, as the server's list names it (the
+    # app reads no simulator truth: it has no label, only where the button is among the others).
+    offered = re.fullmatch(
+        r"The button (.+) \((\d+) of (\d+)\): Space or Enter chooses it\.",
+        phone.page.inner_text("[data-testid=scan-text]"),
+    )
+    assert offered, phone.page.inner_text("[data-testid=scan-text]")
+    name = offered.group(1)
+    listed = app.get(f"/api/buttons?frame_seq={asked['frame_seq']}")["buttons"]
+    assert listed[int(offered.group(2)) - 1]["name"] == name
 
     keys.press("Space")  # and press it
     truth = wait_for_press(app)
@@ -77,4 +88,8 @@ def test_tab_and_space_alone_scan_choose_and_press_a_button(
     assert [p["button"] for p in hits] == [button["id"]], truth["presses"]
     assert not truth["collisions"], truth["collisions"]
     assert phone.js_errors == []
-    app.post("/api/stop")  # the press is in: the way back proves nothing more here
+    # The done message names the same button.
+    phone.wait_attr("status", "data-state", "done", int(PRESS_WAIT_S * 1000))
+    done = phone.page.inner_text("#status-main")
+    assert re.fullmatch(rf"Done: pressed the button {re.escape(name)} in \d+ s\.", done), done
+    assert phone.js_errors == []
