@@ -119,7 +119,7 @@ def test_the_walk_finds_the_reasons_it_should() -> None:
         "lost sight of the button",
         "the camera stopped sending images",
         "the finger backed off",
-        "the arm stopped because",
+        "the arm stopped (",
         "internal error",
         "no contact within",
         "the surface gave way",

@@ -250,8 +250,8 @@ class App:
         reason = str(exc) if isinstance(exc, HardwareFaultError) else f"{name} failed: {exc}"
         if self.task is not None:
             self.task.halted(
-                f"the arm stopped because {reason}: check that part and its cable, then tap "
-                "the button again"
+                f"the arm stopped ({reason}): check that part and its cable, then tap the "
+                "button again"
             )
         self.halt(reason)
         self.warning = reason
