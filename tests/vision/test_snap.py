@@ -99,3 +99,15 @@ def test_snap_handles_edges_and_zero_radius() -> None:
     grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
     snapped = snap_to_button(grey, (c[0] + 5, c[1] + 5), radius_px=30.0)
     assert np.hypot(snapped[0] - c[0], snapped[1] - c[1]) < 1.0
+
+
+def test_a_tap_two_radii_beside_a_small_button_stays_where_it_is() -> None:
+    # A dense grid's button the outline search misses (a blank cap, no ring) and its ringed
+    # neighbour one pitch below, within the snap radius: the tap is on the blank one.
+    img = np.full((480, 640, 3), 150, np.uint8)
+    cv2.circle(img, (300, 200), 10, (175, 175, 175), -1, cv2.LINE_AA)
+    cv2.circle(img, (300, 227), 10, (40, 40, 40), 3, cv2.LINE_AA)
+    tap = (300.0, 201.0)
+    assert snap_to_button(img, tap, radius_px=30.0) == tap
+    near = (300.0, 212.0)  # just outside the ringed one's rim: still meant for it
+    assert np.allclose(snap_to_button(img, near, radius_px=30.0), (300, 227), atol=1.0)

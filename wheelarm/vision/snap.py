@@ -22,6 +22,9 @@ _ANGLE_BINS = 24
 _MIN_COVERAGE = 0.8
 _CANNY_LOW, _CANNY_HIGH = 30, 90
 
+# A tap snaps to a button at most this many of its radii from the button's centre.
+SNAP_REACH_RADII = 1.75
+
 
 @dataclass(frozen=True)
 class ButtonBlob:
@@ -162,9 +165,21 @@ def nearest_button(
 def snap_to_button(
     image: np.ndarray, pixel: tuple[float, float], radius_px: float
 ) -> tuple[float, float]:
-    """The centre of the blob ``nearest_button`` finds, else the tap unchanged."""
-    blob = nearest_button(image, pixel, radius_px)
-    return blob.center_px if blob is not None else (float(pixel[0]), float(pixel[1]))
+    """The centre of the blob ``nearest_button`` finds, else the tap unchanged.
+
+    A blob more than ``SNAP_REACH_RADII`` of its own radii from the tap keeps the tap where it
+    is: on a dense panel the tap more likely fell on a button the outline search missed than
+    beside the neighbour it did find.
+    """
+    tap = (float(pixel[0]), float(pixel[1]))
+    blob = nearest_button(image, tap, radius_px)
+    if blob is None:
+        return tap
+    if math.hypot(blob.center_px[0] - tap[0], blob.center_px[1] - tap[1]) > (
+        SNAP_REACH_RADII * blob.radius_px
+    ) and not blob.contains(tap):
+        return tap
+    return blob.center_px
 
 
 def reading_order(blobs: list[ButtonBlob]) -> list[ButtonBlob]:
