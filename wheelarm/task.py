@@ -32,6 +32,7 @@ from wheelarm.control.loop import (
 from wheelarm.drivers import ContactReading, Frame, JointState
 from wheelarm.geometry import invert
 from wheelarm.kinematics import ArmModel
+from wheelarm.light_touch import LIGHT_TOUCH_WAIT_S, LightTouch
 from wheelarm.range_window import RangeWindow
 from wheelarm.reach import solve_press_pose
 from wheelarm.stage_budget import BUSY_SHARE, NOT_BUSY_SHARE, StageBudget, pace_share
@@ -278,6 +279,7 @@ class PressTask:
         self._lost_since_s: float | None = None
         self.busy = False  # the computer runs this stage well below its usual pace
         self._sonar_margin_m = STROKE_SONAR_SEARCH_M
+        self._light = LightTouch()
         # The sonar's surface of the button and where it ended the search (m of stroke).
         self._sonar_search: tuple[float, float] | None = None
 
@@ -463,6 +465,7 @@ class PressTask:
         self.io.control.hold()
         await self.io.clock.sleep(POLL_S)
         self._sonar_margin_m = await self._sonar_search_margin_m()
+        self._light = LightTouch()
         # With a dead sensor the search is all the travel past the surface there is: it ends
         # contact_search_m past where the vision puts the button. Both it and the push after
         # the first touch leave room for what the servos do on their own if the host stalls.
@@ -494,6 +497,7 @@ class PressTask:
         self._sonar_search = None
         sonar_seen_s = self.io.clock.now() - SONAR_MAX_AGE_S
         done_since_s: float | None = None
+        touch_since_s: float | None = None
         while True:
             await self.io.clock.sleep(POLL_S / 2)
             self._check_stop_or_cancel()
@@ -524,12 +528,20 @@ class PressTask:
                     f"{self.cfg.press_travel_m * 1000:.0f} mm after the touch; check that it is "
                     "a push button and tap it again"
                 )
-            if status.move_done and done_since_s is None:
-                done_since_s = self.io.clock.now()
-            # A touch at the very end of the move extends it on the next control cycle; if
-            # nothing extends it, the search is over all the same.
-            late_touch = self._touching() and self.io.clock.now() - (done_since_s or 0.0) < 0.2
-            if status.move_done and not late_touch:
+            if not status.move_done:
+                continue
+            now_s = self.io.clock.now()
+            done_since_s = now_s if done_since_s is None else done_since_s
+            if touch_since_s is None and self._touching():
+                touch_since_s = now_s
+            # A touch at the very end of the move extends it on the next control cycle; a
+            # stroke that ended on a light force waits a moment for it to be felt. If nothing
+            # extends it, the search is over all the same.
+            if touch_since_s is not None:
+                waiting = now_s - touch_since_s < 0.2
+            else:
+                waiting = self._light.loaded and now_s - done_since_s < LIGHT_TOUCH_WAIT_S
+            if not waiting:
                 raise TaskAbort(await self._no_touch_reason(reach_m))
 
     def _place_sonar(self, sonar: StrokeSonar, seen_s: float) -> float:
@@ -723,8 +735,12 @@ class PressTask:
         return float(range_m + normal @ (finger - sonar))
 
     def _touching(self) -> bool:
+        """The sensor's contact flag, or a light touch it feels below the flag's threshold."""
         reading = self.io.contacts.latest()
-        return reading is not None and reading.contact
+        if reading is None:
+            return False
+        self._light.update(reading.stamp_s, self._force_n(reading))
+        return reading.contact or self._light.felt
 
     def _force_n(self, reading: ContactReading | None) -> float:
         return 0.0 if reading is None else reading_force_n(reading, self.cfg.max_force_n)
