@@ -8,7 +8,6 @@ import subprocess
 import sys
 import threading
 import urllib.parse
-from types import TracebackType
 
 POLL_PERIOD_S = 0.1  # a poller asks for the status this often (a phone's GUI does every 0.25 s)
 # One process spinning on a core: a software update, thermal throttling, another program.
@@ -93,12 +92,7 @@ class Load:
         ]
         return self
 
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        value: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *_exc: object) -> None:
         for hog in self.hogs:
             hog.kill()
             hog.wait()
