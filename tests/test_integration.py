@@ -179,7 +179,7 @@ def _wait_for_first_touch(app: RunningApp, limit_s: float = 60.0) -> None:
         status = app.get("/api/status")
         if status["last_task"] is not None and status["state"] in FINAL_STATES:
             pytest.fail(f"the task ended before the finger touched: {status['last_task']}")
-        time.sleep(0.01)
+        time.sleep(0.05)  # 20 Hz on each route: within the app's per-client rate limits
     pytest.fail(f"no touch within {limit_s:.0f} s on the real clock:\n{app.tail()}")
 
 
