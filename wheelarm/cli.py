@@ -265,6 +265,7 @@ async def _serve(config: Config, host: str, port: int) -> int:
     from wheelarm.app import App
     from wheelarm.extensions import load_extensions
     from wheelarm.priority import raise_control_path, worker_pool
+    from wheelarm.setup_steps import setup_steps
     from wheelarm.web.connections import ConnectionGuard, GuardedSockSite
     from wheelarm.web.log_guard import guard_logs
     from wheelarm.web.pairing_links import print_pairing_links
@@ -299,6 +300,8 @@ async def _serve(config: Config, host: str, port: int) -> int:
     shown = None if chosen and not sys.stdout.isatty() else app.token
     # Reading the interfaces and drawing the QR Code stay off the loop the control path runs on.
     await asyncio.to_thread(print_pairing_links, host, sock, shown)
+    for step in setup_steps(config):
+        print(f"wheelarm: {step}", flush=True)
     await stop.wait()
     print("wheelarm: stopping (arm halted)", flush=True)
     app.halt("signal received")
