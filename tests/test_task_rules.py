@@ -5,7 +5,9 @@ from __future__ import annotations
 from wheelarm.task import (
     LOST_MAP_RESET_S,
     OBLIQUE_READINGS,
+    SETTLE_RESET,
     SETTLED_M,
+    SETTLED_RAD,
     STUCK_WINDOW,
     FrozenReading,
     LostMapCheck,
@@ -28,11 +30,23 @@ def test_the_approach_counts_as_settled_after_a_second_inside_the_band() -> None
     timer = SettleTimer()
     assert not timer.update(0.0, 0.0015, 0.01)
     assert not timer.update(0.9, 0.0015, 0.01)
-    assert not timer.update(0.95, 2 * SETTLED_M, 0.01)  # out of the band: the clock restarts
+    far = 1.1 * SETTLE_RESET * SETTLED_M
+    assert not timer.update(0.95, far, 0.01)  # far out of the band: the clock restarts
     assert not timer.update(1.5, 0.001, 0.01)
     assert not timer.update(2.4, 0.001, None)
     assert not timer.update(2.5, 0.001, 0.01)
     assert timer.update(3.5, 0.001, 0.01)
+
+
+def test_a_jittering_error_settles_by_its_medians_and_a_steady_offset_does_not() -> None:
+    # Every other sample just outside the band, as a noisy panel normal makes the axis error.
+    jitter = SettleTimer()
+    settled = [
+        jitter.update(0.1 * i, 0.0015, SETTLED_RAD * (1.2 if i % 2 else 0.6)) for i in range(15)
+    ]
+    assert not any(settled[:10]) and settled[-1]
+    offset = SettleTimer()  # near the band all along, but never inside it
+    assert not any(offset.update(0.1 * i, 1.3 * SETTLED_M, 0.01) for i in range(30))
 
 
 def test_a_map_whose_panel_makes_every_echo_oblique_is_called_tilted() -> None:

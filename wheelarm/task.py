@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
+import statistics
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -107,8 +108,9 @@ SONAR_END_TOLERANCE_M = 0.0002  # a stroke this close to the sonar's end reached
 # this close this long, the finger is in front of the button; the press follows the button
 # sideways anyway.
 SETTLED_M = 0.002
-SETTLED_RAD = math.radians(2.0)
+SETTLED_RAD = math.radians(3.0)
 SETTLED_S = 1.0
+SETTLE_RESET = 2.0
 # Exploratory motion in camera axes (m): sideways and up/down, back where it started.
 EXPLORE_MOVES = (
     (0.03, 0.0, 0.0),
@@ -235,24 +237,37 @@ class LostMapCheck:
 
 
 class SettleTimer:
-    """True once a PBVS error has stayed inside the settle band for ``SETTLED_S``."""
+    """True once the PBVS error has stayed near the settle band for ``SETTLED_S`` with its
+    medians over that time inside it: a noisy panel normal or target jitters single samples
+    out of the band, and the press follows the button sideways anyway. A sample far outside
+    (``SETTLE_RESET`` times the band) starts the time again."""
 
     def __init__(self) -> None:
         self._since_s: float | None = None
+        self._samples: deque[tuple[float, float, float]] = deque()
 
     def update(self, now_s: float, distance_m: float | None, angle_rad: float | None) -> bool:
-        inside = (
-            distance_m is not None
-            and angle_rad is not None
-            and distance_m <= SETTLED_M
-            and angle_rad <= SETTLED_RAD
-        )
-        if not inside:
+        if (
+            distance_m is None
+            or angle_rad is None
+            or distance_m > SETTLE_RESET * SETTLED_M
+            or angle_rad > SETTLE_RESET * SETTLED_RAD
+        ):
             self._since_s = None
+            self._samples.clear()
             return False
         if self._since_s is None:
             self._since_s = now_s
-        return now_s - self._since_s >= SETTLED_S
+        self._samples.append((now_s, distance_m, angle_rad))
+        while self._samples[0][0] < now_s - SETTLED_S:
+            self._samples.popleft()
+        if now_s - self._since_s < SETTLED_S:
+            return False
+        distances = [d for _, d, _ in self._samples]
+        angles = [a for _, _, a in self._samples]
+        return statistics.median(distances) <= SETTLED_M and statistics.median(angles) <= (
+            SETTLED_RAD
+        )
 
 
 class PressTask:
