@@ -58,6 +58,7 @@ class Gui {
   constructor(token) {
     this.token = token;
     this.status = null;
+    this.setupSaid = false;
     this.statusAtMs = 0;
     this.steady = new SteadyWords(); // the status words change only when the news does
     this.startedAtMs = null; // when the arm said a press started, until its status shows it
@@ -149,6 +150,7 @@ class Gui {
       case "status":
         this.status = msg;
         this.statusAtMs = performance.now();
+        this.sayFirstSetup(msg);
         if (msg.you !== undefined) this.clientId = msg.you;
         if ("controller_id" in msg) {
           this.controllerId = msg.controller_id;
@@ -673,6 +675,13 @@ class Gui {
 
   notify(text) {
     this.notice.show(text);
+  }
+
+  /** Set-up left to do is said in full once per page, with the first status that lists it. */
+  sayFirstSetup(status) {
+    if (this.setupSaid || !Array.isArray(status.setup) || status.setup.length === 0) return;
+    this.setupSaid = true;
+    this.notify(status.setup.map((step) => step.text).join(" "));
   }
 
   render() {

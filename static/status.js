@@ -241,6 +241,10 @@ export function details(status, paced = isPaced(status)) {
     else if (typeof contact.force === "number") out.push(`Force ${(contact.force * 100).toFixed(0)} %`);
     if (contact.contact) out.push("Finger touching");
   }
+  // Set-up left to do (a new arm's finger) is said between tasks, where it cannot distract.
+  if (!inTask && status.state !== "fault") {
+    for (const step of status.setup ?? []) if (step?.short) out.push(step.short);
+  }
   for (const [device, health] of Object.entries(status.health ?? {})) {
     if (health && health.ok === false) {
       out.push(`${DEVICE_WORDS[device] ?? device}: ${health.message || "not working"}`);

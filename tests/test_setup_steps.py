@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from wheelarm.app import App
 from wheelarm.config import Config, load_config
 from wheelarm.setup_steps import FINGER_STEP, finger_calibrated, setup_steps
 
@@ -23,7 +24,13 @@ def test_a_real_arm_with_the_drawings_finger_is_offered_the_calibration() -> Non
     config = on_a_real_arm()
     assert not finger_calibrated(config)
     assert setup_steps(config) == [FINGER_STEP]
-    assert "wheelarm calibrate finger" in FINGER_STEP
+    assert "wheelarm calibrate finger" in FINGER_STEP.text
+
+
+def test_the_status_lists_the_steps_left_for_the_gui() -> None:
+    status = App(on_a_real_arm()).status()
+    assert status["setup"] == [FINGER_STEP.as_dict()]
+    assert App(load_config(CONFIG)).status()["setup"] == []
 
 
 def test_a_measured_finger_needs_no_step() -> None:

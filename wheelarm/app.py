@@ -37,6 +37,7 @@ from wheelarm.kinematics import ArmModel
 from wheelarm.knock_task import KnockTask
 from wheelarm.priority import worker_pool
 from wheelarm.range_window import RangeWindow
+from wheelarm.setup_steps import setup_steps
 from wheelarm.supervisor import Supervisor
 from wheelarm.task import PressTask, TaskInputs, TaskResult, TaskState, rough_reach_reason
 from wheelarm.topics import Topic
@@ -120,6 +121,8 @@ class App:
         self, config: Config, clock: Clock | None = None, token: str | None = None
     ) -> None:
         self.config = config
+        # What set-up is left is a fact of the config the app started with.
+        self.setup = [step.as_dict() for step in setup_steps(config)]
         # A clock passed in is driven by the caller (tests, benches); an own lockstep clock
         # drives itself as fast as the CPU allows.
         self._drive_clock = clock is None and config.sim.clock == "lockstep"
@@ -591,6 +594,7 @@ class App:
             "health": {
                 kind: {"ok": h.ok, "message": h.message} for kind, h in self._health().items()
             },
+            "setup": self.setup,
         }
 
     def _task_status(self) -> dict[str, Any] | None:

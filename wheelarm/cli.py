@@ -301,7 +301,7 @@ async def _serve(config: Config, host: str, port: int) -> int:
     # Reading the interfaces and drawing the QR Code stay off the loop the control path runs on.
     await asyncio.to_thread(print_pairing_links, host, sock, shown)
     for step in setup_steps(config):
-        print(f"wheelarm: {step}", flush=True)
+        print(f"wheelarm: {step.text}", flush=True)
     await stop.wait()
     print("wheelarm: stopping (arm halted)", flush=True)
     app.halt("signal received")

@@ -48,6 +48,7 @@ class DoubleState:
     motion: str | None = "ok"
     motion_mode: str = "hold"
     vision_fps: float | None = 15.0
+    setup: list[dict[str, str]] = field(default_factory=list)  # /api/status setup: steps left
     buttons_px: list[tuple[float, float]] = field(
         default_factory=lambda: [(160.0, 120.0), (320.0, 240.0), (480.0, 360.0)]
     )
@@ -182,6 +183,7 @@ class ProtocolDouble:
             "last_task": s.last_task,
             "frame_seq": s.seq,
             "controller_id": s.controller_id,
+            "setup": s.setup,
         }
 
     def _motion(self) -> dict[str, Any] | None:

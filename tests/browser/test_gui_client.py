@@ -653,6 +653,30 @@ def test_a_new_choice_clears_the_last_failure(phone: Phone, double: ProtocolDoub
     assert _status_text(phone, "Gave up") == "Gave up on the press: no echo."
 
 
+def test_a_set_up_step_left_is_said_in_full_once_and_stays_as_a_fact_between_tasks(
+    new_phone: Callable[..., Phone], double: ProtocolDouble
+) -> None:
+    double.s.setup = [
+        {
+            "name": "calibrate_finger",
+            "text": "The finger tip has not been calibrated yet: run wheelarm calibrate finger.",
+            "short": "Finger not calibrated",
+        }
+    ]
+    p = new_phone()
+    p.page.goto(f"{double.url}/?token={TOKEN}")
+    p.page.wait_for_selector("[data-testid=notice]", state="visible")
+    assert "wheelarm calibrate finger" in p.page.inner_text("[data-testid=notice]")
+    # The chip is there under the notice, and shows once the notice has gone.
+    p.page.wait_for_selector("[data-testid=notice]", state="hidden", timeout=10000)
+    assert "Finger not calibrated" in p.page.inner_text("#status-details")
+    # During a task the press's own facts take the line.
+    double.s.state = "approaching"
+    _status_text(p, "Moving to the button")
+    p.wait_frames(3)
+    assert "Finger not calibrated" not in p.page.inner_text("#status-details")
+
+
 def test_a_new_choice_clears_a_notice(phone: Phone, double: ProtocolDouble) -> None:
     double.s.frames_on = False
     phone.wait_attr("video", "data-live", "false", 4000)
