@@ -17,6 +17,7 @@ from wheelarm.vision.target import TargetEstimate
 pytestmark = [pytest.mark.slow, pytest.mark.lockstep_pool]
 
 FAR_BIAS_M = 0.004  # a vision that puts the button this much too far (m)
+NEAR_BIAS_M = 0.006  # ... and this much too near: its search ends 2 mm short of the cap (m)
 SERVO_OVERSHOOT_M = 0.001  # how far the finger runs on after a halt at the push speed (m)
 
 
@@ -156,6 +157,49 @@ async def test_the_sonar_ends_a_silent_stroke_when_the_vision_puts_the_button_to
         bound_m = sim.world.scene.cap_height_m + STROKE_SONAR_SEARCH_M + SERVO_OVERSHOOT_M
         assert 0.0 < truth["max_depth_m"] <= bound_m
         assert truth["max_depth_m"] < FAR_BIAS_M + sim.app.config.task.contact_search_m
+    finally:
+        await sim.close()
+
+
+def _vision_too_near(sim: Sim) -> None:
+    """The vision's estimate of the button NEAR_BIAS_M nearer than it is, along its normal."""
+    targets = sim.app.vision.target_cam
+    publish = targets.publish
+
+    def too_near(estimate: TargetEstimate) -> None:
+        normal = np.asarray(estimate.normal_cam, dtype=float)
+        shifted = np.asarray(estimate.position_cam_m) + NEAR_BIAS_M * normal
+        publish(dataclasses.replace(estimate, position_cam_m=shifted))
+
+    targets.publish = too_near  # type: ignore[method-assign]
+
+
+async def test_a_stroke_short_of_the_button_searches_on_as_far_as_the_sonar_puts_it() -> None:
+    log = TaskLog()
+    sim = await start_sim()
+    try:
+        _vision_too_near(sim)
+        button = await sim.touch()
+        await sim.until(lambda: sim.app.task is None, 60, "the press")
+        last = sim.app.last_task
+        assert last is not None and last.outcome == "done", last
+        presses = [p for p in sim.truth()["presses"] if p["registered"]]
+        assert [p["button"] for p in presses] == [button["id"]]
+        assert any("searching on" in line for line in log.lines)
+    finally:
+        log.close()
+        await sim.close()
+
+
+async def test_a_dead_sensor_searching_on_stops_at_the_sonars_bound() -> None:
+    sim = await start_sim()
+    try:
+        _vision_too_near(sim)
+        truth = await _stuck_at_zero_when_pressing(sim)
+        # As the sonar's own end during the stroke: the plate it hears plus its margin, the
+        # cap proud of it, the servos' lag on top.
+        bound_m = sim.world.scene.cap_height_m + STROKE_SONAR_SEARCH_M + SERVO_OVERSHOOT_M
+        assert 0.0 < truth["max_depth_m"] <= bound_m
     finally:
         await sim.close()
 

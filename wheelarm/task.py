@@ -39,7 +39,7 @@ from wheelarm.reach import solve_press_pose
 from wheelarm.stage_budget import BUSY_SHARE, NOT_BUSY_SHARE, StageBudget, pace_share
 from wheelarm.stroke_sonar import StrokeSonar
 from wheelarm.topics import Topic
-from wheelarm.vision.echo_surface import echo_surface, sonar_spot_cam
+from wheelarm.vision.echo_surface import EchoSurface, echo_surface, sonar_spot_cam
 from wheelarm.vision.pipeline import VisionPipeline
 from wheelarm.vision.sift_tracker import to_gray
 from wheelarm.vision.target import TargetEstimate
@@ -98,6 +98,16 @@ ARM_STOPPED_NEXT_STEP = "check the arm's power and cables, then tap the button a
 STROKE_SONAR_READINGS = 5
 STROKE_SONAR_SEARCH_M = 0.001
 STROKE_SONAR_CAP_SEARCH_M = 0.0025
+# A stroke that ended at the vision's end with the sonar, read at rest, putting the panel
+# further on searches on once, the vision's depth having been short. Where the sonar hears a
+# cap of the button's make it goes the stroke's margin past it; where it may hear the plate,
+# which a cap can stand 3–4 mm proud of, it stops short of it, so that a dead sensor never
+# pushes a cap deeper than the force limit allows. A gap further than the most, and the vision
+# was wrong about more than depth: the press gives up.
+SEARCH_ON_MIN_GAP_M = 0.0005
+SEARCH_ON_MAX_GAP_M = 0.008
+SEARCH_ON_PAST_CAP_M = STROKE_SONAR_SEARCH_M
+SEARCH_ON_PAST_PLATE_M = -0.0005
 ECHO_SURFACES = {
     "cap": "a button's cap",
     "plate": "the plate around the buttons",
@@ -236,6 +246,11 @@ class LostMapCheck:
         return True
 
 
+def _acted_at_s(status: ControlStatus) -> float:
+    """When the joints the cycle of ``status`` acted on were read (its stamp without)."""
+    return status.stamp_s if status.joints_stamp_s is None else status.joints_stamp_s
+
+
 class SettleTimer:
     """True once the PBVS error has stayed near the settle band for ``SETTLED_S`` with its
     medians over that time inside it: a noisy panel normal or target jitters single samples
@@ -294,6 +309,7 @@ class PressTask:
         self._lost_since_s: float | None = None
         self.busy = False  # the computer runs this stage well below its usual pace
         self._sonar_margin_m = STROKE_SONAR_SEARCH_M
+        self._echo_surface: EchoSurface = "unknown"
         self._light = LightTouch()
         # The sonar's surface of the button and where it ended the search (m of stroke).
         self._sonar_search: tuple[float, float] | None = None
@@ -479,6 +495,7 @@ class PressTask:
             )
         self.io.control.hold()
         await self.io.clock.sleep(POLL_S)
+        self._echo_surface = "unknown"
         self._sonar_margin_m = await self._sonar_search_margin_m()
         self._light = LightTouch()
         # With a dead sensor the search is all the travel past the surface there is: it ends
@@ -513,6 +530,7 @@ class PressTask:
         sonar_seen_s = self.io.clock.now() - SONAR_MAX_AGE_S
         done_since_s: float | None = None
         touch_since_s: float | None = None
+        searched_on, searched_on_s = False, math.inf
         while True:
             await self.io.clock.sleep(POLL_S / 2)
             self._check_stop_or_cancel()
@@ -524,13 +542,13 @@ class PressTask:
             status = self._control_status()
             if status is None or status.mode != "guarded":
                 continue
-            if status.touched_at_m is None and status.travelled_m is not None:
+            # The cycles before the search on started still report the first stroke's end.
+            if searched_on and _acted_at_s(status) <= searched_on_s:
+                continue
+            if status.touched_at_m is None and status.travelled_m is not None and not searched_on:
                 # The travel as of the joints' read, not the status's later publication: the
                 # sonar's readings are placed on the stroke by their own time.
-                moved_s = status.joints_stamp_s
-                sonar.note_travel(
-                    status.stamp_s if moved_s is None else moved_s, status.travelled_m
-                )
+                sonar.note_travel(_acted_at_s(status), status.travelled_m)
                 sonar_seen_s = self._place_sonar(sonar, sonar_seen_s)
                 self._end_search_by_sonar(sonar)
             if status.touched_at_m is not None and self._surface_error_m is None:
@@ -556,8 +574,19 @@ class PressTask:
                 waiting = now_s - touch_since_s < 0.2
             else:
                 waiting = self._light.loaded and now_s - done_since_s < LIGHT_TOUCH_WAIT_S
-            if not waiting:
+            if waiting:
+                continue
+            further_m = None if searched_on else await self._search_on_m()
+            if further_m is None:
                 raise TaskAbort(await self._no_touch_reason(reach_m))
+            log.info(
+                "no touch where the vision put the button; the sonar puts it %.1f mm "
+                "further: searching on",
+                1000 * further_m,
+            )
+            searched_on, searched_on_s = True, self.io.clock.now()
+            self._search_on(further_m)
+            done_since_s = touch_since_s = None
 
     def _place_sonar(self, sonar: StrokeSonar, seen_s: float) -> float:
         """Feed the stroke's new sonar readings; returns the newest stamp taken."""
@@ -600,7 +629,52 @@ class PressTask:
             echo_surface, to_gray(frame.image), self.io.config.camera_model, spot
         )
         log.info("at the press the sonar hears %s", ECHO_SURFACES[surface])
+        self._echo_surface = surface
         return STROKE_SONAR_CAP_SEARCH_M if surface == "cap" else STROKE_SONAR_SEARCH_M
+
+    async def _search_on_m(self) -> float | None:
+        """How much further to search when the stroke ended short of where the sonar, read at
+        rest, puts the panel (None: it did not, or by implausibly much, or the stroke ended at
+        the sonar's own end)."""
+        status = self._control_status()
+        search = self._sonar_search
+        if status is None or status.travelled_m is None:
+            return None
+        if search is not None and status.travelled_m >= search[1] - SONAR_END_TOLERANCE_M:
+            return None
+        gap_m = await self._gap_at_rest_m()
+        if gap_m is None or not SEARCH_ON_MIN_GAP_M <= gap_m <= SEARCH_ON_MAX_GAP_M:
+            return None
+        past_m = SEARCH_ON_PAST_CAP_M if self._echo_surface == "cap" else SEARCH_ON_PAST_PLATE_M
+        return gap_m + past_m if gap_m + past_m > 0 else None
+
+    def _search_on(self, further_m: float) -> None:
+        """One more stroke, slow from the start, as far as ``further_m``; a touch on it is a
+        press as on the first."""
+        push_mps = min(self.cfg.push_speed_mps, self.cfg.press_speed_mps)
+        self._sonar_search = None
+        self.io.control.guarded_move(
+            None,
+            push_mps,
+            further_m,
+            self._pressed,
+            touched=self._touching,
+            after_touch_m=self.cfg.press_travel_m - push_mps * self.coast_s(),
+            follow_target=False,
+            pushes=True,
+            after_touch_speed_mps=push_mps,
+        )
+
+    async def _gap_at_rest_m(self) -> float | None:
+        """The sonar's finger-to-panel gap from readings taken after the finger stopped."""
+        stopped_s = self.io.clock.now()
+        while self.io.clock.now() - stopped_s < SENSOR_CHECK_S:
+            await self.io.clock.sleep(POLL_S)
+            self._check_stop_or_cancel()
+            gap_m = self.sonar_gap_m(max_age_s=self.io.clock.now() - stopped_s)
+            if gap_m is not None:
+                return gap_m
+        return None
 
     async def _no_touch_reason(self, reach_m: float) -> str:
         """Why the stroke found nothing: the sensor, when the sonar puts the finger at the panel.
@@ -618,14 +692,7 @@ class PressTask:
                     "no touch %.1f mm past the sonar's surface", 1000 * (travelled_m - surface_m)
                 )
                 return SENSOR_SILENT
-        stopped_s = self.io.clock.now()
-        gap_m: float | None = None
-        while self.io.clock.now() - stopped_s < SENSOR_CHECK_S:
-            await self.io.clock.sleep(POLL_S)
-            self._check_stop_or_cancel()
-            gap_m = self.sonar_gap_m(max_age_s=self.io.clock.now() - stopped_s)
-            if gap_m is not None:
-                break
+        gap_m = await self._gap_at_rest_m()
         if gap_m is not None and gap_m <= SENSOR_PAST_SURFACE_M:
             log.warning("no touch sensed with the sonar %.1f mm from the panel", 1000 * gap_m)
             return SENSOR_SILENT
