@@ -186,6 +186,9 @@ async def test_a_stroke_short_of_the_button_searches_on_as_far_as_the_sonar_puts
         presses = [p for p in sim.truth()["presses"] if p["registered"]]
         assert [p["button"] for p in presses] == [button["id"]]
         assert any("searching on" in line for line in log.lines)
+        # The touch counts from the first stroke's start: past the vision's surface by its bias.
+        assert last.surface_error_m is not None
+        assert last.surface_error_m == pytest.approx(NEAR_BIAS_M, abs=0.003)
     finally:
         log.close()
         await sim.close()

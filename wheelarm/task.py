@@ -531,6 +531,7 @@ class PressTask:
         done_since_s: float | None = None
         touch_since_s: float | None = None
         searched_on, searched_on_s = False, math.inf
+        stroke_before_m = 0.0  # the first stroke's length, once searching on from its end
         while True:
             await self.io.clock.sleep(POLL_S / 2)
             self._check_stop_or_cancel()
@@ -552,7 +553,8 @@ class PressTask:
                 sonar_seen_s = self._place_sonar(sonar, sonar_seen_s)
                 self._end_search_by_sonar(sonar)
             if status.touched_at_m is not None and self._surface_error_m is None:
-                self._surface_error_m = status.touched_at_m - self.cfg.standoff_m
+                touched_m = stroke_before_m + status.touched_at_m
+                self._surface_error_m = touched_m - self.cfg.standoff_m
             if status.guard_triggered:
                 return
             if status.move_done and status.touched_at_m is not None:
@@ -585,6 +587,7 @@ class PressTask:
                 1000 * further_m,
             )
             searched_on, searched_on_s = True, self.io.clock.now()
+            stroke_before_m = status.travelled_m or 0.0
             self._search_on(further_m)
             done_since_s = touch_since_s = None
 
