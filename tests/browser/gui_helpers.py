@@ -24,6 +24,7 @@ VIEWPORTS: dict[str, dict[str, int]] = {
     "phone_portrait": {"width": 390, "height": 664},  # the browser's bars take the rest
     "phone_tall": {"width": 390, "height": 844},  # the same phone, the page as a home-screen app
     "phone_landscape": {"width": 844, "height": 390},
+    "phone_large": {"width": 412, "height": 915},  # a large Android phone, as a home-screen app
     "tablet_portrait": {"width": 768, "height": 1024},
     "tablet_tall": {"width": 820, "height": 1180},
     "tablet_landscape": {"width": 1024, "height": 768},

@@ -91,9 +91,10 @@ def shoot(browser: Any, app: AppServer, name: str, viewport: dict[str, int], act
         # The camera freezing mid-approach: the task gives up and says why and what to do.
         phone.page.click("[data-testid=confirm]")
         phone.wait_attr("status", "data-state", "approaching", TASK_WAIT_MS)
-        app.post("/api/sim/fault", {"kind": "camera_freeze", "duration_s": 3600})
+        key = phone.received_of("hello")[-1]["client_key"]  # the controller's to inject
+        app.post("/api/sim/fault", {"kind": "camera_freeze", "duration_s": 3600}, client_key=key)
         phone.wait_attr("status", "data-state", "aborted", TASK_WAIT_MS)
-        app.request("DELETE", "/api/sim/fault")
+        app.request("DELETE", "/api/sim/fault", client_key=key)
         phone.page.wait_for_function(
             "!document.querySelector('[data-testid=status]').innerText.includes('injected fault')"
         )

@@ -123,7 +123,10 @@ def test_camera_freeze_is_shown_as_no_image_not_as_a_live_picture(
     new_phone: Callable[..., Phone], ready: AppServer
 ) -> None:
     phone = open_phone(new_phone, ready)
-    status, body = ready.post("/api/sim/fault", {"kind": "camera_freeze", "duration_s": 3.0})
+    # The simulator's faults are the controller's to inject: the test speaks for its phone.
+    key = phone.received_of("hello")[-1]["client_key"]
+    fault = {"kind": "camera_freeze", "duration_s": 3.0}
+    status, body = ready.post("/api/sim/fault", fault, client_key=key)
     assert status == 200, body
     phone.wait_attr("video", "data-live", "false", 5000)
     assert "No image" in phone.page.inner_text("#no-image")

@@ -7,7 +7,7 @@ import time
 from collections.abc import Callable
 
 import pytest
-from gui_helpers import Phone
+from gui_helpers import VIEWPORTS, Phone
 from protocol_double import ProtocolDouble
 
 pytestmark = pytest.mark.browser
@@ -724,6 +724,33 @@ def _right(box: dict[str, float]) -> float:
 
 def _bottom(box: dict[str, float]) -> float:
     return box["y"] + box["height"]
+
+
+TASK_CARD = ["task-title", "confirm", "confirm-hold", "confirm-knock", "cancel"]
+
+
+@pytest.mark.parametrize("viewport", list(VIEWPORTS))
+def test_the_confirm_card_fits_its_place_and_covers_nothing(
+    new_phone: Callable[..., Phone], double: ProtocolDouble, viewport: str
+) -> None:
+    p = new_phone(viewport)
+    p.page.goto(f"{double.url}/?token={TOKEN}")
+    p.wait_frames(2)
+    p.page.touchscreen.tap(*p.video_point(330, 228, 640, 480))
+    p.page.wait_for_selector("[data-testid=confirm]:not([disabled])")
+    controls = _box(p, "#controls")
+    outside = ["stop", "status", "video"]
+    for part in TASK_CARD:
+        box = _box(p, f"#{part}")
+        assert controls["y"] <= box["y"] and _bottom(box) <= _bottom(controls) + 0.5, (
+            f"{part} sticks out of the controls' place"
+        )
+        assert box["height"] >= 44 or part == "task-title", f"{part} is too small to hit"
+        for testid in outside:
+            other = _box(p, f"[data-testid={testid}]")
+            apart_x = other["x"] >= _right(box) or box["x"] >= _right(other)
+            apart_y = other["y"] >= _bottom(box) or box["y"] >= _bottom(other)
+            assert apart_x or apart_y, f"{part} covers {testid}"
 
 
 @pytest.mark.parametrize("viewport", ["phone_portrait", "phone_landscape"])

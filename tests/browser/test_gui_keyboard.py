@@ -95,7 +95,8 @@ def test_hold_and_knock_are_chosen_from_the_keyboard(
     labels = [
         phone.page.inner_text(f"[data-testid={t}]") for t in ("confirm-hold", "confirm-knock")
     ]
-    assert labels == ["Hold 4 s", "Knock 3×"]
+    # "Hold 4 s" holds together on its button (a no-break space).
+    assert labels == ["Hold 4\u00a0s", "Knock 3×"]
     tab_to(phone, testid)
     assert focus_ring_problem(phone.page) == ""
     box = phone.page.locator(f"[data-testid={testid}]").bounding_box()
