@@ -7,6 +7,7 @@ import { KeyJog } from "./keyboard.js";
 import { Notice } from "./notice.js";
 import { forgetToken, storeToken, takeToken, tokenFromText } from "./pairing.js";
 import { PictureGestures } from "./picture_gestures.js";
+import { PairCard } from "./pair_card.js";
 import { PowerOffQuestion } from "./power_question.js";
 import { DWELL_CHOICES_S, Scanning } from "./scanning.js";
 import { SpeedChoice } from "./speed.js";
@@ -96,6 +97,14 @@ class Gui {
     this.swallowSpaceUp = false; // a switch press taken by the scan: its key-up clicks nothing
     this.notice = new Notice($("notice"), $("status"));
     this.speed = new SpeedChoice($("speed"));
+    this.pairCard = new PairCard(
+      $("pair-card"),
+      $("pair-qr"),
+      $("pair-text"),
+      $("pair-close"),
+      $("pair"),
+      () => this.fetchPairing(),
+    );
     this.question = new PowerOffQuestion(
       $("power-off"),
       $("power-off-yes"),
@@ -235,6 +244,21 @@ class Gui {
     return headers;
   }
 
+  /** GET /api/pairing: the link and QR Code for another phone. */
+  async fetchPairing() {
+    const r = await fetch("/api/pairing", { headers: this.authHeaders(), cache: "no-store" });
+    return { status: r.status, body: await r.json().catch(() => null) };
+  }
+
+  togglePairCard() {
+    if (this.pairCard.open) {
+      this.pairCard.close();
+      return;
+    }
+    this.question.close(); // one card over the picture at a time
+    this.pairCard.show();
+  }
+
   /** POST to the REST API (STOP's second path, and the fallback when the socket is down). */
   async post(path, body, keepalive = false) {
     try {
@@ -285,6 +309,7 @@ class Gui {
       }
     });
     $("power").addEventListener("click", () => this.togglePower());
+    $("pair").addEventListener("click", () => this.togglePairCard());
     for (const button of this.actionButtons()) {
       button.addEventListener("click", () => this.confirm(button.dataset.action));
     }
@@ -329,7 +354,10 @@ class Gui {
     if (!this.mayControl()) return;
     const on = !(this.status?.powered ?? false);
     if (on) this.setPower(true);
-    else if (!this.question.open) this.question.ask();
+    else if (!this.question.open) {
+      this.pairCard.close(); // one card over the picture at a time
+      this.question.ask();
+    }
   }
 
   setPower(on) {

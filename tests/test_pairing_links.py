@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import ipaddress
+import json
 import re
 import socket
 import sys
+import urllib.parse
+import urllib.request
 from pathlib import Path
 
 import cv2
@@ -78,6 +81,44 @@ def parse_half_blocks(lines: list[str]) -> np.ndarray:
     return np.array(rows, dtype=np.bool_)
 
 
+def svg_light_modules(data_uri: str) -> np.ndarray:
+    """Light-module matrix of a segno SVG data URI, read from its path of dark runs (each
+    ``M x y`` / ``m dx dy`` moves to a run's start at module row y + 0.5, ``hN`` draws N)."""
+    svg = urllib.parse.unquote(data_uri.split(",", 1)[1])
+    width = re.search(r"width=['\"](\d+)", svg)
+    scale = re.search(r"scale\((\d+)\)", svg)
+    path = re.search(r"class=['\"]qrline['\"][^>]*?d=['\"]([^'\"]+)", svg)
+    assert width and scale and path, svg[:200]
+    size = int(width.group(1)) // int(scale.group(1))
+    dark = np.zeros((size, size), dtype=np.bool_)
+    x = y = 0.0
+    for op, args in re.findall(r"([MmHh])([-\d. ]+)", path.group(1)):
+        values = [float(v) for v in args.split()]
+        if op == "M":
+            x, y = values
+        elif op == "m":
+            x, y = x + values[0], y + values[1]
+        else:
+            length = values[0] if op == "h" else values[0] - x
+            dark[int(y), int(x) : int(x + length)] = True
+            x += length
+    return ~dark
+
+
+def pairing_for_the_gui(child_port: int, token: str) -> str:
+    """``GET /api/pairing`` of the app on ``child_port``: its code's text, checked against its
+    link."""
+    req = urllib.request.Request(
+        f"http://127.0.0.1:{child_port}/api/pairing",
+        headers={"Authorization": f"Bearer {token}"},
+    )
+    with urllib.request.urlopen(req, timeout=10) as resp:
+        body = json.loads(resp.read())
+    text = decode(svg_light_modules(body["qr"]))
+    assert text == body["link"]
+    return text
+
+
 def test_run_prints_the_lan_address_and_its_qr_code_where_the_hostname_is_loopback() -> None:
     cmd = [sys.executable, "-c", CHILD, "run", "--host", "0.0.0.0", "--port", "0"]
     child = ChildProcess(cmd, cwd=REPO)
@@ -85,6 +126,8 @@ def test_run_prints_the_lan_address_and_its_qr_code_where_the_hostname_is_loopba
         port = child.wait_for(re.compile(r"serving on port (\d+)"), START_LIMIT_S, "run").group(1)
         qr_url = child.wait_for(QR_HEADER, QR_LIMIT_S, "the QR code").group(1)
         child.wait_for(BLANK, QR_LIMIT_S, "the end of the QR code")
+        token_now = re.findall(r"#token=(\S+)", "".join(child.lines))[0]
+        gui_link = pairing_for_the_gui(child_port=int(port), token=token_now)
     finally:
         child.stop()
     out = "".join(child.lines)
@@ -100,6 +143,8 @@ def test_run_prints_the_lan_address_and_its_qr_code_where_the_hostname_is_loopba
     end = next(i for i in range(start, len(child.lines)) if BLANK.match(child.lines[i]))
     light = parse_half_blocks([line.rstrip("\n") for line in child.lines[start:end]])
     assert decode(light) == links[0]
+    # The GUI's "Pair another phone" shows the same link, as an image that decodes to it.
+    assert gui_link == links[0]
 
 
 def test_the_private_lan_address_comes_first_and_loopback_never(

@@ -268,8 +268,8 @@ async def _serve(config: Config, host: str, port: int) -> int:
     from wheelarm.setup_steps import setup_steps
     from wheelarm.web.connections import ConnectionGuard, GuardedSockSite
     from wheelarm.web.log_guard import guard_logs
-    from wheelarm.web.pairing_links import print_pairing_links
-    from wheelarm.web.server import create_web_app, make_runner
+    from wheelarm.web.pairing_links import gui_pairing, print_pairing_links
+    from wheelarm.web.server import PAIRING_KEY, create_web_app, make_runner
 
     sock = _listen(host, port)
     # Before any worker thread exists: they inherit this thread's priority and lower their own.
@@ -300,6 +300,9 @@ async def _serve(config: Config, host: str, port: int) -> int:
     shown = None if chosen and not sys.stdout.isatty() else app.token
     # Reading the interfaces and drawing the QR Code stay off the loop the control path runs on.
     await asyncio.to_thread(print_pairing_links, host, sock, shown)
+    # The GUI's "Pair another phone" shows the same QR Code; the page asking holds the token.
+    pairing = await asyncio.to_thread(gui_pairing, host, sock, app.token)
+    web_app[PAIRING_KEY].update(pairing or {})
     for step in setup_steps(config):
         print(f"wheelarm: {step.text}", flush=True)
     await stop.wait()

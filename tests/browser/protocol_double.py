@@ -21,6 +21,7 @@ from aiohttp import WSMsgType, web
 
 from wheelarm.button_names import button_names
 from wheelarm.web.auth import WS_PROTOCOL, request_token
+from wheelarm.web.pairing_qr import image_qr
 
 STATIC_DIR = Path(__file__).resolve().parents[2] / "static"
 FRAME_HEADER = struct.Struct("<II")
@@ -49,6 +50,7 @@ class DoubleState:
     motion_mode: str = "hold"
     vision_fps: float | None = 15.0
     setup: list[dict[str, str]] = field(default_factory=list)  # /api/status setup: steps left
+    pairing_link: str | None = None  # GET /api/pairing's link (None: 404, loopback only)
     buttons_px: list[tuple[float, float]] = field(
         default_factory=lambda: [(160.0, 120.0), (320.0, 240.0), (480.0, 360.0)]
     )
@@ -110,6 +112,7 @@ class ProtocolDouble:
                 web.get("/", self._index),
                 web.get("/api/status", self._status_route),
                 web.get("/api/buttons", self._buttons_route),
+                web.get("/api/pairing", self._pairing_route),
                 web.post("/api/{command}", self._post_route),
                 web.get("/ws", self._ws),
             ]
@@ -202,6 +205,12 @@ class ProtocolDouble:
 
     async def _status_route(self, request: web.Request) -> web.Response:
         return web.json_response(self._status())
+
+    async def _pairing_route(self, request: web.Request) -> web.Response:
+        link = self.s.pairing_link
+        if link is None:
+            return web.json_response({"error": "no link for another phone"}, status=404)
+        return web.json_response({"link": link, "qr": image_qr(link)})
 
     async def _buttons_route(self, request: web.Request) -> web.Response:
         s = self.s

@@ -10,6 +10,8 @@ import pytest
 from gui_helpers import VIEWPORTS, Phone
 from protocol_double import ProtocolDouble
 
+from tests.test_pairing_links import decode, svg_light_modules
+
 pytestmark = pytest.mark.browser
 
 TOKEN = "test-token-123"
@@ -724,6 +726,50 @@ def _right(box: dict[str, float]) -> float:
 
 def _bottom(box: dict[str, float]) -> float:
     return box["y"] + box["height"]
+
+
+@pytest.mark.parametrize("viewport", ["phone_portrait", "phone_landscape"])
+def test_pair_shows_the_code_for_another_phone_over_the_picture_only(
+    new_phone: Callable[..., Phone], double: ProtocolDouble, viewport: str
+) -> None:
+    link = f"http://192.168.1.37:8080/#token={TOKEN}"
+    double.s.pairing_link = link
+    p = new_phone(viewport)
+    p.page.goto(f"{double.url}/?token={TOKEN}")
+    p.wait_frames(2)
+    p.page.click("[data-testid=pair]")
+    p.page.wait_for_selector("[data-testid=pair-qr]", state="visible")
+    assert "other phone's camera" in p.page.inner_text("[data-testid=pair-card]")
+    for part in ["pair-title", "pair-text", "pair-close"]:
+        box = _box(p, f"#{part}")
+        inside = _box(p, "[data-testid=pair-card]")
+        assert inside["y"] <= box["y"] and _bottom(box) <= _bottom(inside), f"{part} overflows"
+    text, close = _box(p, "#pair-text"), _box(p, "#pair-close")
+    assert _bottom(_box(p, "#pair-title")) <= text["y"] and _bottom(text) <= close["y"], (
+        "the card's words overlap"
+    )
+    shown = p.page.get_attribute("[data-testid=pair-qr]", "src")
+    assert shown is not None and decode(svg_light_modules(shown)) == link
+    card = _box(p, "[data-testid=pair-card]")
+    for testid in ["stop", "status", "joystick-translate", "power"]:
+        other = _box(p, f"[data-testid={testid}]")
+        apart_x = other["x"] >= _right(card) or card["x"] >= _right(other)
+        apart_y = other["y"] >= _bottom(card) or card["y"] >= _bottom(other)
+        assert apart_x or apart_y, f"the pairing card covers {testid}"
+    qr = _box(p, "[data-testid=pair-qr]")
+    assert qr["width"] >= 120, "a code this small is hard to scan from another phone"
+    p.page.click("[data-testid=pair-close]")
+    p.page.wait_for_selector("[data-testid=pair-card]", state="hidden")
+    assert p.page.evaluate("document.activeElement.id") == "pair"
+
+
+def test_pair_says_why_there_is_no_code(phone: Phone, double: ProtocolDouble) -> None:
+    double.s.pairing_link = None
+    phone.page.click("[data-testid=pair]")
+    phone.page.wait_for_function(
+        "document.getElementById('pair-text').textContent.startsWith('No code to show')"
+    )
+    assert not phone.page.is_visible("[data-testid=pair-qr]")
 
 
 TASK_CARD = ["task-title", "confirm", "confirm-hold", "confirm-knock", "cancel"]

@@ -29,8 +29,9 @@ from wheelarm.drivers import (
     RangeDriver,
     RangeReading,
 )
+from wheelarm.web.pairing_qr import image_qr
 from wheelarm.web.rate_limits import RateLimits
-from wheelarm.web.server import create_web_app
+from wheelarm.web.server import PAIRING_KEY, create_web_app
 
 STATUS_FIELDS = {
     "state",
@@ -396,3 +397,19 @@ async def test_sim_endpoints_answer_404_with_non_sim_drivers(
         resp = await client.request(method, path, json=body, headers=auth)
         assert resp.status == 404, (method, path)
         assert "no simulator" in (await resp.json())["error"]
+
+
+async def test_pairing_answers_the_link_and_its_code_only_when_run_made_one(
+    harness: Harness,
+) -> None:
+    resp = await harness.client.get("/api/pairing")
+    assert resp.status == 401
+    # An app not started by `wheelarm run` has no link a phone can reach: a plain refusal.
+    resp = await harness.client.get("/api/pairing", headers=harness.auth)
+    assert resp.status == 404
+    assert "no link for another phone" in (await resp.json())["error"]
+    link = f"http://192.168.1.37:8080/#token={TOKEN}"
+    harness.client.app[PAIRING_KEY].update({"link": link, "qr": image_qr(link)})
+    body = await harness.get_json("/api/pairing")
+    assert body["link"] == link
+    assert body["qr"].startswith("data:image/svg+xml")

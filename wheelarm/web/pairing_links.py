@@ -7,7 +7,7 @@ import socket
 from dataclasses import dataclass
 
 from wheelarm.host_addresses import HostAddress, interface_addresses, reachable_addresses
-from wheelarm.web.pairing_qr import terminal_qr
+from wheelarm.web.pairing_qr import image_qr, terminal_qr
 
 WILDCARD_HOSTS = ("0.0.0.0", "::", "")
 
@@ -83,3 +83,14 @@ def print_pairing_links(host: str, sock: socket.socket, token: str | None) -> No
     if qr:
         print(f"  The QR code opens {links.qr_url.split('#')[0]} with the token:", flush=True)
         print(qr, flush=True)
+
+
+def gui_pairing(host: str, sock: socket.socket, token: str) -> dict[str, str] | None:
+    """What ``GET /api/pairing`` answers: the link the QR Code holds, with the token, and the
+    code as an image; None when no address a phone can reach is served (loopback only)."""
+    port = sock.getsockname()[1]
+    links = pairing_links(host, port, served_versions(sock), token, interface_addresses())
+    if links.qr_url is None:
+        return None
+    image = image_qr(links.qr_url)
+    return None if image is None else {"link": links.qr_url, "qr": image}

@@ -1,4 +1,4 @@
-"""The pairing link as a QR Code (segno), drawn in a terminal."""
+"""The pairing link as a QR Code (segno), drawn in a terminal or as an image for the GUI."""
 
 from __future__ import annotations
 
@@ -25,3 +25,13 @@ def terminal_qr(url: str) -> str:
         return ""
     code.terminal(out=out, compact=True, border=QUIET_ZONE_MODULES)
     return out.getvalue()
+
+
+def image_qr(url: str) -> str | None:
+    """``url`` as an SVG data URI (black on white, which every phone camera reads), for the GUI
+    to show a second phone; None when the link is too long for a QR Code."""
+    try:
+        code = pairing_qr(url)
+    except segno.DataOverflowError:
+        return None
+    return str(code.svg_data_uri(scale=8, border=QUIET_ZONE_MODULES, dark="#000", light="#fff"))

@@ -61,6 +61,12 @@ class StatusCache:
 
 
 STATUS_KEY = web.AppKey("status", StatusCache)
+# Filled by `wheelarm run` once it listens (the link needs the port): {"link", "qr"}.
+PAIRING_KEY = web.AppKey("pairing", dict)
+NO_PAIRING = (
+    "no link for another phone: this server listens on this machine only (wheelarm run "
+    "--host 127.0.0.1), or it was not started by wheelarm run"
+)
 
 
 def static_dir() -> Path:
@@ -141,6 +147,15 @@ def build_routes(web_app: web.Application) -> None:
             return error(str(exc), exc.status)
         return web.json_response(body)
 
+    @routes.get("/api/pairing")
+    async def pairing(request: web.Request) -> web.Response:
+        # A paired phone already holds the token: showing it to a second phone reveals nothing
+        # new, and the second phone is as trusted as whoever holds the first.
+        body = request.app[PAIRING_KEY]
+        if not body:
+            return error(NO_PAIRING, 404)
+        return web.json_response(body, headers={"Cache-Control": "no-store"})
+
     for kind in ("target", "cancel", "stop", "power", "jog"):
         routes.post(f"/api/{kind}")(partial(run_command, kind=kind))
 
@@ -212,6 +227,7 @@ def create_web_app(
     )
     web_app[APP_KEY] = app
     web_app[LIMITS_KEY] = limits
+    web_app[PAIRING_KEY] = {}
     # Drawn first, under the vision's overlay that app.start() adds.
     app.overlays.append(FingerPathOverlay(app))
     encoder = FrameEncoder(
