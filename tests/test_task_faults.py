@@ -137,20 +137,26 @@ async def test_a_sensor_stuck_at_zero_is_caught_within_the_press_travel(
         await sim.close()
 
 
+def _vision_biased(sim: Sim, further_m: float) -> None:
+    """The vision's estimate of the button ``further_m`` further than it is along its normal
+    (nearer when negative)."""
+    targets = sim.app.vision.target_cam
+    publish = targets.publish
+
+    def biased(estimate: TargetEstimate) -> None:
+        normal = np.asarray(estimate.normal_cam, dtype=float)
+        shifted = np.asarray(estimate.position_cam_m) - further_m * normal
+        publish(dataclasses.replace(estimate, position_cam_m=shifted))
+
+    targets.publish = biased  # type: ignore[method-assign]
+
+
 async def test_the_sonar_ends_a_silent_stroke_when_the_vision_puts_the_button_too_far() -> None:
     sim = await start_sim()
     try:
         # The vision's estimate of the button 4 mm further than it is, along its normal: alone,
         # the search would end 8 mm past the surface.
-        targets = sim.app.vision.target_cam
-        publish = targets.publish
-
-        def too_far(estimate: TargetEstimate) -> None:
-            normal = np.asarray(estimate.normal_cam, dtype=float)
-            shifted = np.asarray(estimate.position_cam_m) - FAR_BIAS_M * normal
-            publish(dataclasses.replace(estimate, position_cam_m=shifted))
-
-        targets.publish = too_far  # type: ignore[method-assign]
+        _vision_biased(sim, FAR_BIAS_M)
         truth = await _stuck_at_zero_when_pressing(sim)
         # The stroke ends STROKE_SONAR_SEARCH_M past the sonar's surface; here the sonar hears
         # the plate, which the button's cap stands proud of, and the servos' lag comes on top.
@@ -161,24 +167,11 @@ async def test_the_sonar_ends_a_silent_stroke_when_the_vision_puts_the_button_to
         await sim.close()
 
 
-def _vision_too_near(sim: Sim) -> None:
-    """The vision's estimate of the button NEAR_BIAS_M nearer than it is, along its normal."""
-    targets = sim.app.vision.target_cam
-    publish = targets.publish
-
-    def too_near(estimate: TargetEstimate) -> None:
-        normal = np.asarray(estimate.normal_cam, dtype=float)
-        shifted = np.asarray(estimate.position_cam_m) + NEAR_BIAS_M * normal
-        publish(dataclasses.replace(estimate, position_cam_m=shifted))
-
-    targets.publish = too_near  # type: ignore[method-assign]
-
-
 async def test_a_stroke_short_of_the_button_searches_on_as_far_as_the_sonar_puts_it() -> None:
     log = TaskLog()
     sim = await start_sim()
     try:
-        _vision_too_near(sim)
+        _vision_biased(sim, -NEAR_BIAS_M)
         button = await sim.touch()
         await sim.until(lambda: sim.app.task is None, 60, "the press")
         last = sim.app.last_task
@@ -197,7 +190,7 @@ async def test_a_stroke_short_of_the_button_searches_on_as_far_as_the_sonar_puts
 async def test_a_dead_sensor_searching_on_stops_at_the_sonars_bound() -> None:
     sim = await start_sim()
     try:
-        _vision_too_near(sim)
+        _vision_biased(sim, -NEAR_BIAS_M)
         truth = await _stuck_at_zero_when_pressing(sim)
         # As the sonar's own end during the stroke: the plate it hears plus its margin, the
         # cap proud of it, the servos' lag on top.

@@ -299,10 +299,11 @@ async def _serve(config: Config, host: str, port: int) -> int:
     chosen = bool(os.environ.get("WHEELARM_TOKEN") or config.web.token)
     shown = None if chosen and not sys.stdout.isatty() else app.token
     # Reading the interfaces and drawing the QR Code stay off the loop the control path runs on.
-    await asyncio.to_thread(print_pairing_links, host, sock, shown)
-    # The GUI's "Pair another phone" shows the same QR Code; the page asking holds the token.
+    # The GUI's "Pair another phone" shows the same QR Code (the page asking holds the token),
+    # ready by the time the printed one is.
     pairing = await asyncio.to_thread(gui_pairing, host, sock, app.token)
     web_app[PAIRING_KEY].update(pairing or {})
+    await asyncio.to_thread(print_pairing_links, host, sock, shown)
     for step in setup_steps(config):
         print(f"wheelarm: {step.text}", flush=True)
     await stop.wait()

@@ -708,10 +708,7 @@ def test_a_notice_stands_in_the_status_box_and_covers_no_control(
     assert status["y"] <= notice["y"] and _bottom(notice) <= _bottom(status)
     for testid in TESTIDS:
         if testid != "status":
-            box = _box(p, f"[data-testid={testid}]")
-            apart_x = box["x"] >= _right(notice) or notice["x"] >= _right(box)
-            apart_y = box["y"] >= _bottom(notice) or notice["y"] >= _bottom(box)
-            assert apart_x or apart_y, f"the notice covers {testid}"
+            assert _apart(notice, _box(p, f"[data-testid={testid}]")), f"the notice covers {testid}"
 
 
 def _box(phone: Phone, selector: str) -> dict[str, float]:
@@ -726,6 +723,13 @@ def _right(box: dict[str, float]) -> float:
 
 def _bottom(box: dict[str, float]) -> float:
     return box["y"] + box["height"]
+
+
+def _apart(a: dict[str, float], b: dict[str, float]) -> bool:
+    """Whether two boxes do not overlap (touching edges is apart)."""
+    apart_x = b["x"] >= _right(a) or a["x"] >= _right(b)
+    apart_y = b["y"] >= _bottom(a) or a["y"] >= _bottom(b)
+    return apart_x or apart_y
 
 
 @pytest.mark.parametrize("viewport", ["phone_portrait", "phone_landscape"])
@@ -752,10 +756,7 @@ def test_pair_shows_the_code_for_another_phone_over_the_picture_only(
     assert shown is not None and decode(svg_light_modules(shown)) == link
     card = _box(p, "[data-testid=pair-card]")
     for testid in ["stop", "status", "joystick-translate", "power"]:
-        other = _box(p, f"[data-testid={testid}]")
-        apart_x = other["x"] >= _right(card) or card["x"] >= _right(other)
-        apart_y = other["y"] >= _bottom(card) or card["y"] >= _bottom(other)
-        assert apart_x or apart_y, f"the pairing card covers {testid}"
+        assert _apart(card, _box(p, f"[data-testid={testid}]")), f"the card covers {testid}"
     qr = _box(p, "[data-testid=pair-qr]")
     assert qr["width"] >= 120, "a code this small is hard to scan from another phone"
     p.page.click("[data-testid=pair-close]")
@@ -793,10 +794,7 @@ def test_the_confirm_card_fits_its_place_and_covers_nothing(
         )
         assert box["height"] >= 44 or part == "task-title", f"{part} is too small to hit"
         for testid in outside:
-            other = _box(p, f"[data-testid={testid}]")
-            apart_x = other["x"] >= _right(box) or box["x"] >= _right(other)
-            apart_y = other["y"] >= _bottom(box) or box["y"] >= _bottom(other)
-            assert apart_x or apart_y, f"{part} covers {testid}"
+            assert _apart(box, _box(p, f"[data-testid={testid}]")), f"{part} covers {testid}"
 
 
 @pytest.mark.parametrize("viewport", ["phone_portrait", "phone_landscape"])

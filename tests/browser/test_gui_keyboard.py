@@ -54,7 +54,10 @@ def wait_commands(double: ProtocolDouble, kind: str, phone: Phone, count: int = 
 def test_tab_reaches_every_control_once_each_with_a_clear_focus_ring(phone: Phone) -> None:
     stops = tab_to(phone, "stop")
     # The speed radio group is one stop, at the speed chosen (Med).
-    expected = ["power", "zoom", "scan", "joystick-translate", "Med", "joystick-rotate", "stop"]
+    expected = [
+        *("pair", "power", "zoom", "scan"),
+        *("joystick-translate", "Med", "joystick-rotate", "stop"),
+    ]
     assert stops == expected, stops
     for _ in stops:
         phone.page.keyboard.press("Shift+Tab")

@@ -40,7 +40,7 @@ def scan_text(phone: Phone) -> str:
 def test_switch_presses_alone_scan_choose_and_press_a_button(
     phone: Phone, double: ProtocolDouble
 ) -> None:
-    for _ in range(3):
+    for _ in range(4):  # Pair, Arm power, Zoom, Scan
         phone.page.keyboard.press("Tab")
     assert focused(phone) == "scan"
     phone.page.keyboard.press("Space")

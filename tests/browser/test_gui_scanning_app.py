@@ -56,7 +56,7 @@ def test_tab_and_space_alone_scan_choose_and_press_a_button(
     phone.page.wait_for_function("document.body.dataset.controller === 'true'")
     phone.wait_attr("power", "data-powered", "true")
     keys = phone.page.keyboard
-    for _ in range(3):  # Arm power, Zoom, Scan
+    for _ in range(4):  # Pair, Arm power, Zoom, Scan
         keys.press("Tab")
     assert phone.page.evaluate("document.activeElement.dataset.testid") == "scan"
     keys.press("Space")

@@ -361,29 +361,22 @@ def test_20_view_only_phones_polling_buttons_flat_out_do_not_stop_a_press() -> N
 @pytest.mark.slow
 def test_under_a_low_file_limit_the_phone_is_served_and_the_accept_loop_logs_little() -> None:
     # Tighter than the Pi (256 open files): 128, for an app that holds about 90 itself.
-    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-    resource.setrlimit(resource.RLIMIT_NOFILE, (128, hard))
-    try:
-        app = ChildProcess(
-            [
-                *(
-                    sys.executable,
-                    "-m",
-                    "wheelarm.cli",
-                    "run",
-                    "--config",
-                    str(CONFIG),
-                    "--host",
-                    HOST,
-                    "--port",
-                    "0",
-                ),
-                *("--set", f"web.token={REALTIME_TOKEN}", "--set", "sim.clock=realtime"),
-            ],
-            cwd=CONFIG.parent,
-        )
-    finally:
-        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+    # Set in the child alone: this process may hold more than that from the tests before.
+    limited = (
+        "import resource, runpy, sys; "
+        "hard = resource.getrlimit(resource.RLIMIT_NOFILE)[1]; "
+        "resource.setrlimit(resource.RLIMIT_NOFILE, (128, hard)); "
+        "sys.argv = ['wheelarm', *sys.argv[1:]]; "
+        "runpy.run_module('wheelarm.cli', run_name='__main__')"
+    )
+    app = ChildProcess(
+        [
+            *(sys.executable, "-c", limited, "run", "--config", str(CONFIG)),
+            *("--host", HOST, "--port", "0"),
+            *("--set", f"web.token={REALTIME_TOKEN}", "--set", "sim.clock=realtime"),
+        ],
+        cwd=CONFIG.parent,
+    )
     try:
         port = int(app.wait_for(SERVING, 120.0, "wheelarm run").group(1))
         # The phone's GUI keeps its connection (a browser does): once paired, never dropped.
