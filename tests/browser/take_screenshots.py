@@ -78,7 +78,7 @@ def shoot(browser: Any, app: AppServer, name: str, viewport: dict[str, int], act
         phone.page.click("[data-testid=power]")
         phone.page.wait_for_selector("[data-testid=power-off]", state="visible")
     if action == "keyboard":
-        for _ in range(4):  # power, zoom, scan, the left stick
+        for _ in range(5):  # pair, power, zoom, scan, the left stick
             phone.page.keyboard.press("Tab")
         assert phone.page.evaluate("document.activeElement.id") == "joystick-translate"
     if action == "task":
