@@ -5,7 +5,9 @@ test moves it and blocking jobs finish in the event loop's order, so a run's eve
 fixed by its seed however fast or busy the machine is (test_lockstep_reproducible checks that).
 Running them side by side therefore changes how long they take, nothing they see. The tests of
 one module are handed to the workers when its first one is due, and the workers are gone when
-the module ends: no other test ever shares the machine with them.
+the module ends. Under pytest-xdist (the README's `-n 2 --dist loadfile`) each of its workers
+does this for the files it runs, and another file may run beside them: only the wall time
+changes.
 
 A test that fails in a worker is run once more in pytest's own process, so that its report is
 pytest's as ever (the values in a failed assert, the captured log); should it pass there, the
