@@ -83,6 +83,11 @@ class SimConfig(SimSection):
         default_factory=lambda: [0.0, 1.755, -2.41, 0.655, 0.0],
         description="joint positions at start (rad)",
     )
+    place_joints_rad: list[float] | None = Field(
+        None,
+        description="joint positions the arm starts at instead, the scene still laid out in "
+        "front of start_joints_rad (a benchmark's start pose in a world of the app's own)",
+    )
     physics_dt_s: float = Field(0.002, gt=0, le=0.01, description="physics substep (s)")
     scene: Literal["elevator", "test_pattern", "door", "photo"] = Field(
         "elevator",

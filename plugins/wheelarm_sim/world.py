@@ -140,6 +140,14 @@ class SimWorld:
         # can be told apart from what its stand-in for the hardware costs.
         self._cpu_s = 0.0
         self._contact_flag = False
+        if sim.place_joints_rad is not None:
+            if len(sim.place_joints_rad) != self.nominal.n:
+                raise ValueError(
+                    f"sim.place_joints_rad has {len(sim.place_joints_rad)} values, the robot has "
+                    f"{self.nominal.n} joints"
+                )
+            # As set_joints after the start: the scene stays where start_joints_rad put it.
+            self.servo.teleport(np.array(sim.place_joints_rad, dtype=float))
         self._touch: Touch = self.contact.touch(self._finger_position())
         self._record_samples()
 

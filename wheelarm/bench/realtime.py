@@ -173,7 +173,9 @@ def served_app(
         try:
             if world_in_app:
                 start = [round(float(v), 6) for v in prepared.start.q]
-                placed = [f"sim.start_joints_rad={start}"]
+                # Placed after the scene is laid out, as the world process's arm is: a world
+                # laid out in front of the start pose would be another scene.
+                placed = [f"sim.place_joints_rad={start}"]
             else:
                 world = ChildProcess(
                     simulator.world_process_argv(address, config_path, _sets(common)),
