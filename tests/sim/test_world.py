@@ -123,3 +123,16 @@ def test_contact_hysteresis_must_be_ordered() -> None:
 
     with pytest.raises(ConfigError, match="fsr_contact_off_n must be below"):
         make_config("sim.fsr_contact_off_n=0.5")
+
+
+def test_a_placed_arm_starts_where_placed_in_front_of_the_same_scene() -> None:
+    placed = [0.1, 1.7, -2.35, 0.6, 0.05]
+    home = Rig("sim.seed=7").world.truth()
+    there = Rig("sim.seed=7", f"sim.place_joints_rad={placed}").world.truth()
+    assert there["wall"] == home["wall"]
+    assert [b["center_base_m"] for b in there["buttons"]] == [
+        b["center_base_m"] for b in home["buttons"]
+    ]
+    # The encoders' quantisation is all that parts the arm from where it was placed.
+    assert np.allclose(there["joints_rad"], placed, atol=0.002)
+    assert not np.allclose(there["camera_pose_base"], home["camera_pose_base"], atol=1e-3)
