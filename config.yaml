@@ -170,6 +170,7 @@ sim:
   sonar_max_incidence_deg: 35.0  # no echo when the beam edge nearest the wall normal is more oblique (deg)
   start_joints_rad: [0.0, 1.755, -2.41, 0.655, 0.0]  # arm pose at start, encoder angles (rad)
   place_joints_rad: null     # start the arm here instead, the scene still laid out in front of start_joints_rad (benchmarks); null: start_joints_rad
+  built_finger_xyz: null     # the finger mount the simulated arm is built to (null: robot.mounts.finger); the start-up calibration keeps the drawing's here
   physics_dt_s: 0.002      # physics substep; servo, contact and presses integrate at this step (s)
   scene: elevator          # elevator (textured panel on a wall), test_pattern (flat, high contrast), door (a wooden door with frame and handle, no buttons: for knocking), or photo (a photo of a real panel: sim.photo)
   panel: classic           # elevator panels: classic (4-12 distinct buttons; the benchmarks' seeds), dense (grids of 20-50 look-alike buttons, stainless, brass or black, with glare), or any (the seed picks, half of them dense; the classic ones unchanged)

@@ -42,4 +42,9 @@ async def calibrated_config(config: Config) -> Config:
     log.info("simulator: finger calibrated at start: %s", calib.summary())
     out = config.model_copy(deep=True)
     out.robot.mounts.finger = measured.robot.mounts.finger
+    # The simulated arm stays built to the drawing: a world the app builds from ``out`` would
+    # otherwise put its true finger the measured correction further (the press off by it).
+    built = sim_config(out)
+    if built.built_finger_xyz is None:
+        built.built_finger_xyz = list(config.robot.mounts.finger.xyz)
     return out

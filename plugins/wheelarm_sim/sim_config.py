@@ -88,6 +88,12 @@ class SimConfig(SimSection):
         description="joint positions the arm starts at instead, the scene still laid out in "
         "front of start_joints_rad (a benchmark's start pose in a world of the app's own)",
     )
+    built_finger_xyz: list[float] | None = Field(
+        None,
+        description="the finger mount the simulated arm is built to, before its build errors "
+        "(null: robot.mounts.finger); the start-up calibration keeps the drawing's here, so "
+        "that the mount it measured does not move the simulated finger too",
+    )
     physics_dt_s: float = Field(0.002, gt=0, le=0.01, description="physics substep (s)")
     scene: Literal["elevator", "test_pattern", "door", "photo"] = Field(
         "elevator",

@@ -6,7 +6,7 @@ import math
 import threading
 import time
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -88,7 +88,7 @@ class SimWorld:
                 f"sim.start_joints_rad has {len(sim.start_joints_rad)} values, the robot has "
                 f"{self.nominal.n} joints"
             )
-        self.true_model = perturbed_model(self.nominal, sim, self._rng(_ARM))
+        self.true_model = perturbed_model(self._built_to(), sim, self._rng(_ARM))
         self.servo = ServoArm(self.true_model, sim, np.array(sim.start_joints_rad))
         self.lens = self._true_lens(self._rng(_LENS))
         home_camera = self.true_model.forward(self.servo.link, "camera")
@@ -163,6 +163,20 @@ class SimWorld:
         if not isinstance(world, SimWorld):
             raise TypeError(f"context.shared[{SHARED_KEY!r}] is not a SimWorld")
         return world
+
+    def _built_to(self) -> ArmModel:
+        """The model the arm is built to: the nominal one, with ``sim.built_finger_xyz`` as
+        its finger when a measured mount has replaced the drawing's in ``robot.mounts``."""
+        xyz = self.sim.built_finger_xyz
+        if xyz is None:
+            return self.nominal
+        if len(xyz) != 3:
+            raise ValueError(f"sim.built_finger_xyz needs 3 values (got {len(xyz)})")
+        mounts = dict(self.nominal.mounts)
+        finger = mounts["finger"].copy()
+        finger[:3, 3] = xyz
+        mounts["finger"] = finger
+        return replace(self.nominal, mounts=mounts)
 
     def _dense_panel(self) -> bool:
         """``sim.panel``: dense, classic, or either by the seed (its own stream, so that the

@@ -44,3 +44,13 @@ async def test_the_measured_finger_is_where_the_seeded_arm_really_has_it() -> No
     # Only the finger changed, and the config the app runs with stays on the wall clock.
     assert calibrated.sim.clock == "realtime" and calibrated.sim.render_finger is False
     assert calibrated.robot.mounts.camera == config.robot.mounts.camera
+
+
+async def test_a_world_the_app_builds_from_the_measured_config_keeps_its_finger() -> None:
+    # A plain `wheelarm run` builds its world from the config it runs with, the measured one:
+    # the simulated arm must stay the one that was measured, not move by the correction.
+    config = _config("sim.seed=7")
+    calibrated = await calibrated_config(config)
+    before = SimWorld(config, LockstepClock()).true_model.mounts["finger"]
+    after = SimWorld(calibrated, LockstepClock()).true_model.mounts["finger"]
+    assert np.allclose(after, before, atol=1e-12)

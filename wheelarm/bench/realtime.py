@@ -186,6 +186,14 @@ def served_app(
                 _place(address, prepared.start.q)
                 placed = [f"sim.world={address}"]
             finger = [round(float(v), 6) for v in prepared.finger_xyz_m]
+            # The trial has measured its finger (or chose not to) already. A world inside the
+            # app is built from the app's config, so a measured mount there would move the true
+            # finger too: that app measures its own at start, as a plain `wheelarm run` does.
+            measured = (
+                []
+                if world_in_app
+                else [f"robot.mounts.finger.xyz={finger}", "sim.calibrate_finger=false"]
+            )
             app = ChildProcess(
                 [
                     sys.executable,
@@ -203,9 +211,7 @@ def served_app(
                             *common,
                             *placed,
                             f"web.token={TOKEN}",
-                            f"robot.mounts.finger.xyz={finger}",
-                            # The trial has measured its finger (or chose not to) already.
-                            "sim.calibrate_finger=false",
+                            *measured,
                         ]
                     ),
                 ],
