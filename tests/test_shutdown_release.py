@@ -11,7 +11,7 @@ import pytest
 from wheelarm_sim.remote_world import RemoteWorld
 
 from tests.task_harness import start_sim
-from wheelarm.bench.realtime import ApiClient, served_app
+from wheelarm.bench.realtime import ApiClient, first_view, served_app
 from wheelarm.bench.task import prepare_trial
 from wheelarm.config import load_config
 
@@ -58,15 +58,7 @@ EXIT_LIMIT_S = 5.0  # from SIGTERM to the process gone (systemd waits 15 s)
 
 
 def touch_a_visible_button(api: ApiClient, targets: list[int]) -> None:
-    deadline_s = time.monotonic() + 60.0
-    while True:
-        truth = api.get("/api/sim/truth")
-        status = api.get("/api/status")
-        visible = [i for i in targets if truth["buttons"][i]["pixel"] is not None]
-        if status["frame_seq"] is not None and status["powered"] and visible:
-            break
-        assert time.monotonic() < deadline_s, "no frame with the button in view"
-        time.sleep(0.25)
+    _, visible = first_view(api, targets, limit_s=60.0)
     time.sleep(1.0)  # the sensors fill, as in the bench
     truth = api.get("/api/sim/truth")
     pixel = truth["buttons"][visible[0]]["pixel"]

@@ -501,8 +501,7 @@ class PressTask:
         # With a dead sensor the search is all the travel past the surface there is: it ends
         # contact_search_m past where the vision puts the button. Both it and the push after
         # the first touch leave room for what the servos do on their own if the host stalls.
-        push_mps = min(self.cfg.push_speed_mps, self.cfg.press_speed_mps)
-        travel_m = self.cfg.press_travel_m - push_mps * self.coast_s()
+        push_mps, travel_m = self._push()
         reach_m = self.cfg.standoff_m + min(self.cfg.contact_search_m, travel_m)
         self.io.control.guarded_move(
             None,
@@ -654,7 +653,7 @@ class PressTask:
     def _search_on(self, further_m: float) -> None:
         """One more stroke, slow from the start, as far as ``further_m``; a touch on it is a
         press as on the first."""
-        push_mps = min(self.cfg.push_speed_mps, self.cfg.press_speed_mps)
+        push_mps, travel_m = self._push()
         self._sonar_search = None
         self.io.control.guarded_move(
             None,
@@ -662,7 +661,7 @@ class PressTask:
             further_m,
             self._pressed,
             touched=self._touching,
-            after_touch_m=self.cfg.press_travel_m - push_mps * self.coast_s(),
+            after_touch_m=travel_m,
             follow_target=False,
             pushes=True,
             after_touch_speed_mps=push_mps,
@@ -703,6 +702,12 @@ class PressTask:
             f"no contact within {reach_m * 100:.1f} cm: the button is not where it looked, or "
             "the finger sensor failed; try again facing it"
         )
+
+    def _push(self) -> tuple[float, float]:
+        """The push after the first touch: its speed (m/s) and how far it may go (m), leaving
+        room for what the servos do on their own if the host stalls."""
+        push_mps = min(self.cfg.push_speed_mps, self.cfg.press_speed_mps)
+        return push_mps, self.cfg.press_travel_m - push_mps * self.coast_s()
 
     def coast_s(self) -> float:
         """How long the servos go on by themselves when the host stops (their watchdog)."""

@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from wheelarm_sim.glare import Glare
-from wheelarm_sim.scene import SPECIAL_LABELS, Button, Scene, fits_in_view, wall_pose
+from wheelarm_sim.scene import (
+    SPECIAL_LABELS,
+    Button,
+    Scene,
+    fits_in_view,
+    floor_label,
+    grid_buttons,
+    wall_pose,
+)
 from wheelarm_sim.textures import brushed_metal, fractal_noise
 
 FINISHES = ("stainless", "brass", "black")
@@ -23,9 +31,7 @@ GLARE = {
 def _labels(rng: np.random.Generator, n: int) -> list[str]:
     n_special = int(rng.integers(0, 3))
     lowest = int(rng.integers(-3, 2))
-    floors = []
-    for f in range(lowest, lowest + n - n_special):
-        floors.append("G" if f == 0 else (f"B{-f}" if f < 0 else str(f)))
+    floors = [floor_label(f) for f in range(lowest, lowest + n - n_special)]
     # Read row by row from the top left, as tall buildings' panels are; specials last.
     return [*reversed(floors), *SPECIAL_LABELS[:n_special]]
 
@@ -33,7 +39,6 @@ def _labels(rng: np.random.Generator, n: int) -> list[str]:
 def _grid(rng: np.random.Generator, labels: list[str]) -> tuple[tuple[float, float], list[Button]]:
     n = len(labels)
     cols = min(MAX_COLS, max(3, -(-n // MAX_ROWS)) + int(rng.integers(0, 2)))
-    rows = -(-n // cols)
     radius = float(rng.uniform(0.0085, 0.0105))
     bezel = float(rng.uniform(0.0015, 0.0025))
     gap = float(rng.uniform(0.012, 0.016))  # braille beside each button
@@ -41,17 +46,7 @@ def _grid(rng: np.random.Generator, labels: list[str]) -> tuple[tuple[float, flo
     pitch_v = 2 * (radius + bezel) + float(rng.uniform(0.006, 0.010))
     margin = float(rng.uniform(0.014, 0.020))
     header = float(rng.uniform(0.030, 0.034))
-    width = cols * pitch_u + 2 * margin
-    height = rows * pitch_v + header + 2 * margin
-    top = 0.5 * height - margin - header
-    left = -0.5 * width + margin
-    buttons = []
-    for i, label in enumerate(labels):
-        r, c = divmod(i, cols)
-        u = left + (c + 0.5) * pitch_u - 0.25 * gap
-        v = top - (r + 0.5) * pitch_v
-        buttons.append(Button(i, label, (u, v), radius, bezel))
-    return (width, height), buttons
+    return grid_buttons(labels, cols, radius, bezel, gap, pitch_u, pitch_v, margin, header)
 
 
 def _glare(rng: np.random.Generator, finish: str) -> Glare:

@@ -107,9 +107,7 @@ def _labels(rng: np.random.Generator, n: int) -> list[str]:
     specials = list(rng.permutation(SPECIAL_LABELS)[:n_special])
     n_floors = n - n_special
     lowest = int(rng.integers(-2, 2))
-    floors = []
-    for f in range(lowest, lowest + n_floors):
-        floors.append("G" if f == 0 else (f"B{-f}" if f < 0 else str(f)))
+    floors = [floor_label(f) for f in range(lowest, lowest + n_floors)]
     # Panels read top floor first; specials go at the bottom.
     return [*reversed(floors), *[str(s) for s in specials]]
 
@@ -119,7 +117,6 @@ def _layout(
 ) -> tuple[tuple[float, float], list[Button]]:
     n = len(labels)
     cols = 1 if n <= 4 and rng.random() < 0.5 else (2 if n <= 8 or rng.random() < 0.5 else 3)
-    rows = -(-n // cols)
     radius = float(rng.uniform(0.010, 0.015))
     bezel = float(rng.uniform(0.0025, 0.004))
     gap = float(rng.uniform(0.014, 0.022))  # room for braille beside each button
@@ -127,6 +124,27 @@ def _layout(
     pitch_v = 2 * (radius + bezel) + float(rng.uniform(0.010, 0.018))
     margin = float(rng.uniform(0.018, 0.026))
     header = float(rng.uniform(0.030, 0.040))  # engraved maker's plaque at the top
+    return grid_buttons(labels, cols, radius, bezel, gap, pitch_u, pitch_v, margin, header)
+
+
+def floor_label(floor: int) -> str:
+    """How a panel labels a floor: G for the ground floor, B1, B2 … below it."""
+    return "G" if floor == 0 else (f"B{-floor}" if floor < 0 else str(floor))
+
+
+def grid_buttons(
+    labels: list[str],
+    cols: int,
+    radius: float,
+    bezel: float,
+    gap: float,
+    pitch_u: float,
+    pitch_v: float,
+    margin: float,
+    header: float,
+) -> tuple[tuple[float, float], list[Button]]:
+    """Buttons in rows of ``cols`` from the top left under a header (m); the plate's size."""
+    rows = -(-len(labels) // cols)
     width = cols * pitch_u + 2 * margin
     height = rows * pitch_v + header + 2 * margin
     top = 0.5 * height - margin - header

@@ -25,7 +25,7 @@ from aiohttp.test_utils import TestClient
 from tests.web.conftest import TOKEN, _config
 from wheelarm.app import App
 from wheelarm.bench.load import client_address
-from wheelarm.bench.realtime import SERVING, ApiClient, ChildProcess, served_app
+from wheelarm.bench.realtime import SERVING, ApiClient, ChildProcess, first_view, served_app
 from wheelarm.bench.realtime import TOKEN as REALTIME_TOKEN
 from wheelarm.bench.task import PreparedTrial, prepare_trial
 from wheelarm.clock import LockstepClock
@@ -253,15 +253,7 @@ class Press:
 def press_on_the_wall_clock(api: ApiClient, prepared: PreparedTrial) -> Press:
     """The paired phone touches a visible button, then asks for the status every 0.25 s, as
     its GUI does, until the press has ended."""
-    deadline_s = time.monotonic() + 60.0
-    while True:
-        truth = api.get("/api/sim/truth")
-        status = api.get("/api/status")
-        visible = [i for i in prepared.targets if truth["buttons"][i]["pixel"] is not None]
-        if status["frame_seq"] is not None and status["powered"] and visible:
-            break
-        assert time.monotonic() < deadline_s, "no frame with the button in view"
-        time.sleep(0.25)
+    _, visible = first_view(api, prepared.targets, limit_s=60.0)
     time.sleep(1.0)  # the sensors fill, as in the bench
     truth = api.get("/api/sim/truth")
     pixel = truth["buttons"][visible[0]]["pixel"]

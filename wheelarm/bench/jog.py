@@ -12,7 +12,7 @@ import aiohttp
 import numpy as np
 
 from wheelarm.bench.cpu_budget import CpuBudget
-from wheelarm.bench.realtime import APP_CORE, TOKEN, ApiClient, _first_view, served_app
+from wheelarm.bench.realtime import APP_CORE, TOKEN, ApiClient, first_view, served_app
 from wheelarm.bench.task import _percentile, prepare_trial
 from wheelarm.config import Config
 from wheelarm.extensions import load_simulator
@@ -47,7 +47,7 @@ def run_jog_bench(
         budget = CpuBudget.create(cpu_budget, APP_CORE, f"wheelarm-jog-{seed}")
     try:
         with served_app(config_path, overrides, seed, prepared, budget) as (api, _, address):
-            _first_view(api, prepared.targets)
+            first_view(api, prepared.targets)
             assert address is not None  # the world runs in a process of its own here
             world = load_simulator().connect(address)
             try:

@@ -287,9 +287,12 @@ def _place(address: str, q: np.ndarray) -> None:
         world.close()
 
 
-def _first_view(api: ApiClient, targets: list[int]) -> tuple[dict[str, Any], list[int]]:
-    """The truth once the app shows frames with at least one of ``targets`` in them."""
-    deadline = time.monotonic() + FRAME_LIMIT_S
+def first_view(
+    api: ApiClient, targets: list[int], limit_s: float = FRAME_LIMIT_S
+) -> tuple[dict[str, Any], list[int]]:
+    """The truth once the app shows frames with at least one of ``targets`` in them, and
+    which of them."""
+    deadline = time.monotonic() + limit_s
     while time.monotonic() < deadline:
         truth = api.get("/api/sim/truth")
         status = api.get("/api/status")
@@ -297,7 +300,7 @@ def _first_view(api: ApiClient, targets: list[int]) -> tuple[dict[str, Any], lis
         if status["frame_seq"] is not None and status["powered"] and visible:
             return truth, visible
         time.sleep(POLL_S)
-    raise RuntimeError(f"no frame with the button in view within {FRAME_LIMIT_S:.0f} s")
+    raise RuntimeError(f"no frame with the button in view within {limit_s:.0f} s")
 
 
 def _drive(
@@ -309,14 +312,14 @@ def _drive(
     prepared: PreparedTrial,
     idle_s: float,
 ) -> dict[str, Any]:
-    _first_view(api, prepared.targets)
+    first_view(api, prepared.targets)
     time.sleep(SETTLE_S)
     idle_cpu = None
     if idle_s > 0:
         cpu0_s = app.cpu_s()
         time.sleep(idle_s)
         idle_cpu = round((app.cpu_s() - cpu0_s) / idle_s, 3)
-    truth, visible = _first_view(api, prepared.targets)
+    truth, visible = first_view(api, prepared.targets)
     target = int(prepared.rng.choice(visible))
     pixel = truth["buttons"][target]["pixel"]
     record = _empty_record(seed, "refused", "")

@@ -152,7 +152,7 @@ def _realtime_soak(
         POLL_S,
         TOKEN,
         _ended,
-        _first_view,
+        first_view,
         prepare_trial,
         served_app,
     )
@@ -164,11 +164,11 @@ def _realtime_soak(
         try:
             for index in range(presses):
                 time.sleep(BETWEEN_PRESSES_S)
-                truth, _ = _first_view(api, prepared.targets)
+                truth, _ = first_view(api, prepared.targets)
                 record = _empty_record(seed, "refused", "")
                 target = _press_target(truth, prepared.targets, index)
                 record.update(press=index + 1, target=target)
-                assert target is not None  # _first_view waited for one
+                assert target is not None  # first_view waited for one
                 pixel = truth["buttons"][target]["pixel"]
                 before = (len(truth["presses"]), len(truth["collisions"]))
                 touched_s = time.monotonic()
