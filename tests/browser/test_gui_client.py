@@ -197,7 +197,9 @@ def test_tap_maps_to_a_wide_frame_too(
     assert box["width"] / box["height"] == pytest.approx(800 / 450, rel=0.01)
     p.page.touchscreen.tap(*p.video_point(700, 100, 800, 450))
     wait_commands(double, "target")
-    sent = p.sent_of("target")[-1]
+    # The double's record, not the page's: the page's frame events reach this thread only when
+    # it next calls the browser.
+    sent = double.commands_of("target")[-1]
     assert sent["x"] == pytest.approx(700, abs=2) and sent["y"] == pytest.approx(100, abs=2)
 
 
