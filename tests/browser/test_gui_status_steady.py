@@ -105,6 +105,7 @@ def replay_a_slow_press(double: ProtocolDouble, button: str) -> None:
     s.state = "done"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("viewport", ["phone_tall", "phone_landscape"])
 def test_a_slow_press_changes_the_headline_rarely_and_the_picture_never_moves(
     new_phone: Callable[..., Phone], double: ProtocolDouble, viewport: str
