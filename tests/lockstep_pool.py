@@ -27,6 +27,9 @@ from typing import Any
 import pytest
 
 MARKER = "lockstep_pool"
+# The workers run below everything else: their verdicts do not depend on how much CPU they get,
+# while a real-clock test running beside them (in the other pytest-xdist worker) does.
+POOL_NICE = 10
 
 
 def run_test(module: str, name: str, params: dict[str, Any]) -> None:
@@ -42,7 +45,10 @@ class ModulePool:
     def __init__(self, items: list[pytest.Function]) -> None:
         workers = max(1, min(len(items), len(os.sched_getaffinity(0))))
         self.executor = ProcessPoolExecutor(
-            workers, mp_context=multiprocessing.get_context("spawn")
+            workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=os.nice,
+            initargs=(POOL_NICE,),
         )
         self.futures: dict[str, Future[None]] = {
             item.nodeid: self.executor.submit(
