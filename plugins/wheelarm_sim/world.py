@@ -83,11 +83,7 @@ class SimWorld:
         self.t0_s = float(clock.now())
         self.dt_s = sim.physics_dt_s
         self.nominal = ArmModel.from_config(config.robot)
-        if len(sim.start_joints_rad) != self.nominal.n:
-            raise ValueError(
-                f"sim.start_joints_rad has {len(sim.start_joints_rad)} values, the robot has "
-                f"{self.nominal.n} joints"
-            )
+        self._check_joints("start_joints_rad", sim.start_joints_rad)
         self.true_model = perturbed_model(self._built_to(), sim, self._rng(_ARM))
         self.servo = ServoArm(self.true_model, sim, np.array(sim.start_joints_rad))
         self.lens = self._true_lens(self._rng(_LENS))
@@ -141,11 +137,7 @@ class SimWorld:
         self._cpu_s = 0.0
         self._contact_flag = False
         if sim.place_joints_rad is not None:
-            if len(sim.place_joints_rad) != self.nominal.n:
-                raise ValueError(
-                    f"sim.place_joints_rad has {len(sim.place_joints_rad)} values, the robot has "
-                    f"{self.nominal.n} joints"
-                )
+            self._check_joints("place_joints_rad", sim.place_joints_rad)
             # As set_joints after the start: the scene stays where start_joints_rad put it.
             self.servo.teleport(np.array(sim.place_joints_rad, dtype=float))
         self._touch: Touch = self.contact.touch(self._finger_position())
@@ -163,6 +155,12 @@ class SimWorld:
         if not isinstance(world, SimWorld):
             raise TypeError(f"context.shared[{SHARED_KEY!r}] is not a SimWorld")
         return world
+
+    def _check_joints(self, key: str, values: list[float]) -> None:
+        if len(values) != self.nominal.n:
+            raise ValueError(
+                f"sim.{key} has {len(values)} values, the robot has {self.nominal.n} joints"
+            )
 
     def _built_to(self) -> ArmModel:
         """The model the arm is built to: the nominal one, with ``sim.built_finger_xyz`` as

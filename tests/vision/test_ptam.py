@@ -132,12 +132,17 @@ def run(
     seed: int = 0,
     prior: bool = True,
     covered: range = range(0),
+    catch_up_every: int = 0,
 ) -> list[tuple[TrackResult, np.ndarray]]:
+    """Track ``n`` frames; with ``catch_up_every`` the mapper finishes its work after each
+    that many frames (it runs beside the tracker in between)."""
     out = []
     for i, pose, image in frames(scene, poses, n, seed):
         if i in covered:
             image = np.zeros_like(image)
         out.append((ptam.track(image, i / 30.0, pose if prior else None), pose))
+        if catch_up_every and (i + 1) % catch_up_every == 0:
+            assert ptam.wait_mapper_idle(timeout_s=60.0)
     return out
 
 
@@ -254,15 +259,11 @@ def test_tracks_without_the_arm_prior_on_the_velocity_model(
 
 def test_mapping_in_a_real_thread_pool_tracks_as_well(scenes: dict[int, PlanarScene]) -> None:
     scene = scenes[3]
-    results = []
     with Ptam(CAMERA, vision()) as ptam:
-        for i, pose, image in frames(scene, wander, 160, 3):
-            results.append((ptam.track(image, i / 30.0, pose), pose))
-            # The mapper works beside the tracker for a third of a second of frames at a time,
-            # then catches up: as on the arm, where it keeps up with 30 frames/s, and not a
-            # race with however fast this machine tracks (a busy one added fewer keyframes).
-            if i % 10 == 9:
-                assert ptam.wait_mapper_idle(timeout_s=60.0)
+        # The mapper works beside the tracker for a third of a second of frames at a time, then
+        # catches up: as on the arm, where it keeps up with 30 frames/s, and not a race with
+        # however fast this machine tracks (a busy one added fewer keyframes).
+        results = run(ptam, scene, wander, 160, seed=3, catch_up_every=10)
         assert ptam.wait_mapper_idle(timeout_s=60.0)
         assert ptam.mapper_error is None
         tracked = [(r, t) for r, t in results if r.quality != Quality.UNINITIALIZED]
